@@ -1,0 +1,50 @@
+"""The `cgisnet` command: one subcommand per step.
+
+Each subcommand lives in its own module, which exposes `add_arguments(parser)` and `run(args) -> int`;
+this file only wires them up (modules are imported lazily so `cgisnet --help` stays fast).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "synth": ("cgisnet.synth.cli", "generate a synthetic indoor world in ScanNet's layout"),
+    "import-rgbd": ("cgisnet.rgbd.cli", "import a posed RGB-D sequence as a ScanNet-layout scan"),
+    "demo": ("cgisnet.demo", "run the whole pipeline on a generated world"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cgisnet", description="Indoor place recognition from RGB point clouds (CGiS-Net)."
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    return int(importlib.import_module(args._module).run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
