@@ -1,0 +1,290 @@
+"""`Scan`: one ScanNet scan folder as frames (colour, depth, pose, cameras) and a reconstruction.
+
+Frames come from the SensReader export (color/ depth/ pose/) when the folder has one, else from the
+`.sens` file; both give the same frames (export_sens copies the JPEG bytes and writes poses in full
+precision). A frame whose pose is not finite (ScanNet's -inf for lost tracking) has `valid=False`.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Iterator
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from cgisnet.errors import FormatError
+from cgisnet.geometry import Intrinsics, is_valid_pose
+from cgisnet.scannet import export
+from cgisnet.scannet.info import ScanInfo, read_info
+from cgisnet.scannet.labels import LabelMap, find_label_map, load_label_map
+from cgisnet.scannet.reconstruction import Reconstruction, ScanFiles, load_reconstruction
+from cgisnet.scannet.sens_format import SensFrame, depth_to_mm
+from cgisnet.scannet.sens_reader import SensReader
+from cgisnet.scannet.sens_writer import info_from_header
+from cgisnet.scannet.splits import scene_id_of
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Frame:
+    """One RGB-D frame with its camera-to-world pose."""
+
+    index: int
+    """Frame number (the `.sens` index; export file names use it too)."""
+    color: np.ndarray
+    """Colour, uint8 (Hc, Wc, 3) RGB."""
+    depth_mm: np.ndarray
+    """Depth, uint16 (Hd, Wd) millimetres, 0 = missing."""
+    pose: np.ndarray
+    """Camera-to-world, float64 (4, 4); may hold -inf when `valid` is False."""
+    valid: bool
+    """Whether `pose` is a finite rigid transform (never use the pose of an invalid frame)."""
+
+    @property
+    def depth_m(self) -> np.ndarray:
+        """Depth in metres, float32 (0 = missing)."""
+        return self.depth_mm.astype(np.float32) / np.float32(1000.0)
+
+
+class Scan:
+    """A scan folder `<scan_id>/` of ScanNet v2 (raw `.sens` and/or its SensReader export)."""
+
+    def __init__(
+        self, scan_dir: str | Path, label_map: LabelMap | str | Path | None = None
+    ) -> None:
+        self.scan_dir = Path(scan_dir)
+        if not self.scan_dir.is_dir():
+            raise FileNotFoundError(f"scan folder not found: {self.scan_dir}")
+        self.scan_id: str = self.scan_dir.name
+        self.scene_id: str = scene_id_of(self.scan_id)
+        self.files = ScanFiles(self.scan_dir)
+        self._label_map_arg = label_map
+        self.skipped_frames: list[tuple[int, str]] = []
+        """(frame, reason) for each frame `frames(skip_corrupt=True)` left out."""
+        self._export_ids = (
+            export.export_frame_ids(self.scan_dir) if export.has_export(self.scan_dir) else []
+        )
+        if self._export_ids:
+            self.source = "export"
+        elif self.sens_path.is_file():
+            self.source = "sens"
+        else:
+            self.source = "none"  # a reconstruction-only folder: frame methods raise
+
+    def __repr__(self) -> str:
+        return f"Scan({str(self.scan_dir)!r}, source={self.source!r})"
+
+    @property
+    def sens_path(self) -> Path:
+        return self.scan_dir / f"{self.scan_id}.sens"
+
+    @property
+    def info_path(self) -> Path:
+        return self.scan_dir / f"{self.scan_id}.txt"
+
+    @cached_property
+    def _reader(self) -> SensReader:
+        return SensReader(self.sens_path)
+
+    def _need_frames(self) -> None:
+        if self.source == "none":
+            raise FileNotFoundError(
+                f"{self.scan_dir}: no frames (neither color/ depth/ pose/ nor {self.sens_path.name})"
+            )
+
+    @cached_property
+    def info(self) -> ScanInfo:
+        """The info file `<scan>.txt`, or one derived from the `.sens` header / the export."""
+        if self.info_path.is_file():
+            return read_info(self.info_path)
+        self._need_frames()
+        if self.source == "sens":
+            return info_from_header(self._reader.header, len(self._reader), self.sens_path)
+        color, depth = export.read_intrinsics(self.scan_dir)
+        n = len(self._export_ids)
+        return ScanInfo(
+            color.width,
+            color.height,
+            depth.width,
+            depth.height,
+            color,
+            depth,
+            num_color_frames=n,
+            num_depth_frames=n,
+        )
+
+    @cached_property
+    def _cameras(self) -> tuple[Intrinsics, Intrinsics]:
+        if self.source != "export":
+            return self.info.color_intrinsics, self.info.depth_intrinsics
+        color, depth = export.read_intrinsics(self.scan_dir)
+        # An export may hold resized images (SensReader's image_size): scale the cameras to them.
+        first = self._export_ids[0]
+        cw, ch = export.image_size(export.frame_path(self.scan_dir, export.COLOR_DIR, first))
+        dw, dh = export.image_size(export.frame_path(self.scan_dir, export.DEPTH_DIR, first))
+        if (cw, ch) != (color.width, color.height):
+            log.info(
+                "%s: colour images are %dx%d, camera %dx%d: scaling",
+                self.scan_id,
+                cw,
+                ch,
+                color.width,
+                color.height,
+            )
+            color = color.scaled(cw, ch)
+        if (dw, dh) != (depth.width, depth.height):
+            depth = depth.scaled(dw, dh)
+        return color, depth
+
+    @property
+    def color_intrinsics(self) -> Intrinsics:
+        """The colour camera, at the size of the colour images this scan gives."""
+        return self._cameras[0]
+
+    @property
+    def depth_intrinsics(self) -> Intrinsics:
+        """The depth camera, at the size of the depth images this scan gives."""
+        return self._cameras[1]
+
+    def frame_ids(self, step: int = 1, start: int = 0) -> list[int]:
+        """Frame ids i >= start with (i - start) % step == 0 that exist (all frames by default;
+        ids are original frame numbers, so an export made with a skip keeps its gaps)."""
+        if step < 1 or start < 0:
+            raise ValueError(f"need start >= 0 and step >= 1, got start={start}, step={step}")
+        self._need_frames()
+        if self.source == "export":
+            return [i for i in self._export_ids if i >= start and (i - start) % step == 0]
+        return list(range(start, len(self._reader), step))
+
+    def valid_frame_ids(self, step: int = 1, start: int = 0) -> list[int]:
+        """`frame_ids` restricted to frames whose pose is valid."""
+        ids, poses = self.poses()
+        keep = {int(i) for i, p in zip(ids, poses, strict=True) if is_valid_pose(p)}
+        return [i for i in self.frame_ids(step, start) if i in keep]
+
+    @cached_property
+    def _id_set(self) -> set[int]:
+        return set(self.frame_ids())
+
+    def _check_id(self, i: int) -> int:
+        if int(i) not in self._id_set:
+            raise KeyError(f"{self.scan_dir}: no frame {i}")
+        return int(i)
+
+    @cached_property
+    def _sens_poses(self) -> np.ndarray:
+        return self._reader.poses()
+
+    def pose(self, i: int) -> np.ndarray:
+        """Camera-to-world pose of frame i, float64 (4, 4) (may be non-finite: check validity)."""
+        i = self._check_id(i)
+        if self.source == "export":
+            return export.read_pose(self.scan_dir, i)
+        return self._sens_poses[i].copy()
+
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """(frame ids int64 (n,), poses float64 (n, 4, 4)) of all frames, without decoding images."""
+        ids = np.asarray(self.frame_ids(), np.int64)
+        if self.source == "export":
+            poses = (
+                np.stack([export.read_pose(self.scan_dir, int(i)) for i in ids])
+                if len(ids)
+                else np.zeros((0, 4, 4))
+            )
+            return ids, poses
+        return ids, self._sens_poses.copy()
+
+    def _checked(self, color: np.ndarray, depth: np.ndarray, where: tuple[Path, str]) -> None:
+        """Images must match the cameras (FormatError naming the file and frame otherwise)."""
+        c, d = self.color_intrinsics, self.depth_intrinsics
+        if color.shape[:2] != (c.height, c.width):
+            raise FormatError(
+                where[0],
+                f"{where[1]} colour",
+                f"{c.width}x{c.height} pixels",
+                f"{color.shape[1]}x{color.shape[0]}",
+            )
+        if depth.shape != (d.height, d.width):
+            raise FormatError(
+                where[0],
+                f"{where[1]} depth",
+                f"{d.width}x{d.height} pixels",
+                f"{depth.shape[1]}x{depth.shape[0]}",
+            )
+
+    def _frame_from_export(self, i: int) -> Frame:
+        color = export.read_color(self.scan_dir, i)
+        depth = export.read_depth_mm(self.scan_dir, i)
+        pose = export.read_pose(self.scan_dir, i)
+        self._checked(color, depth, (self.scan_dir, f"frame {i}"))
+        return Frame(i, color, depth, pose, is_valid_pose(pose))
+
+    def _frame_from_sens(self, sens_frame: SensFrame) -> Frame:
+        header = self._reader.header
+        color = sens_frame.color(header)
+        depth = depth_to_mm(sens_frame.depth(header), header.depth_shift)
+        self._checked(color, depth, (self.sens_path, f"frame {sens_frame.index}"))
+        pose = sens_frame.pose
+        return Frame(sens_frame.index, color, depth, pose, is_valid_pose(pose))
+
+    def frame(self, i: int) -> Frame:
+        """Frame i, decoded."""
+        i = self._check_id(i)
+        if self.source == "export":
+            return self._frame_from_export(i)
+        return self._frame_from_sens(self._reader.frame(i))
+
+    def frames(self, step: int = 1, start: int = 0, skip_corrupt: bool = False) -> Iterator[Frame]:
+        """Stream frames `frame_ids(step, start)`, one decoded frame in memory at a time.
+
+        With `skip_corrupt`, a frame whose images do not decode is logged, recorded in
+        `skipped_frames` and left out; otherwise its FormatError propagates. A truncated `.sens`
+        always raises (nothing after the break can be found)."""
+        self._need_frames()
+        if self.source == "export":
+            items = (
+                (i, functools.partial(self._frame_from_export, i))
+                for i in self.frame_ids(step, start)
+            )
+        else:
+            items = (
+                (f.index, functools.partial(self._frame_from_sens, f))
+                for f in self._reader.iter_frames(start, step)
+            )
+        for index, decode in items:
+            try:
+                yield decode()
+            except FormatError as e:
+                if not skip_corrupt:
+                    raise
+                log.warning("%s: skipping frame %d: %s", self.scan_id, index, e)
+                self.skipped_frames.append((index, str(e)))
+
+    @cached_property
+    def label_map(self) -> LabelMap | None:
+        """The raw-category table: as given, else the tsv in the scan folder's parent or
+        grand-parent, else None."""
+        arg = self._label_map_arg
+        if isinstance(arg, LabelMap):
+            return arg
+        if arg is not None:
+            return load_label_map(Path(arg))
+        found = find_label_map([self.scan_dir.parent, self.scan_dir.parent.parent])
+        return None if found is None else load_label_map(found)
+
+    @property
+    def has_labels(self) -> bool:
+        """True if a label source exists (annotation JSON + tsv, or the labels PLY)."""
+        if self.files.labels_ply.is_file():
+            return True
+        has_json = any(self.files.has_json_labels(r) for r in ("high", "low"))
+        return has_json and self.label_map is not None
+
+    def reconstruction(self, resolution: str = "high") -> Reconstruction:
+        """Mesh vertices (`high`: `_vh_clean.ply`, `low`: `_vh_clean_2.ply`) with 20-set labels."""
+        return load_reconstruction(self.files, resolution, self.label_map)

@@ -1,0 +1,278 @@
+"""The `.sens` byte layout (version 4, little-endian; SPEC Appendix) and per-frame decoding.
+
+uint32 version (4) | uint64 n + n bytes sensor name
+float32[16] × 4: colour intrinsics, colour extrinsics, depth intrinsics, depth extrinsics
+int32 colour compression (2 = JPEG) | int32 depth compression (1 = zlib uint16)
+uint32 colour width, colour height, depth width, depth height | float32 depth shift | uint64 frames
+per frame: float32[16] camera-to-world | uint64 colour ts, depth ts, colour bytes, depth bytes
+           | colour bytes | depth bytes
+IMU block: uint64 count + records (not needed here; a file may end right after the last frame)
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from cgisnet.errors import FormatError
+from cgisnet.geometry import Intrinsics
+
+SENS_VERSION = 4
+COLOR_COMPRESSION = {-1: "unknown", 0: "raw", 1: "png", 2: "jpeg"}
+DEPTH_COMPRESSION = {-1: "unknown", 0: "raw_ushort", 1: "zlib_ushort", 2: "occi_ushort"}
+COLOR_JPEG = 2
+DEPTH_ZLIB_USHORT = 1
+
+VERSION_STRUCT = struct.Struct("<I")
+U64 = struct.Struct("<Q")
+MATRICES_STRUCT = struct.Struct("<64f")
+HEADER_TAIL_STRUCT = struct.Struct("<ii4IfQ")  # compressions, 4 sizes, depth shift, frame count
+FRAME_HEADER_STRUCT = struct.Struct("<16f4Q")  # pose, colour ts, depth ts, colour size, depth size
+
+
+def _eye32() -> np.ndarray:
+    return np.eye(4, dtype=np.float32)
+
+
+@dataclass(frozen=True, eq=False)
+class SensHeader:
+    """The fixed header of a `.sens` file."""
+
+    version: int = SENS_VERSION
+    """Format version; only 4 exists."""
+    sensor_name: str = ""
+    """Free text naming the sensor (e.g. "StructureSensor")."""
+    intrinsic_color: np.ndarray = field(default_factory=_eye32)
+    """Colour intrinsics, 4 × 4 float32."""
+    extrinsic_color: np.ndarray = field(default_factory=_eye32)
+    """Colour extrinsics, 4 × 4 float32."""
+    intrinsic_depth: np.ndarray = field(default_factory=_eye32)
+    """Depth intrinsics, 4 × 4 float32."""
+    extrinsic_depth: np.ndarray = field(default_factory=_eye32)
+    """Depth extrinsics, 4 × 4 float32."""
+    color_compression: int = COLOR_JPEG
+    """Colour encoding: 0 raw RGB, 1 PNG, 2 JPEG."""
+    depth_compression: int = DEPTH_ZLIB_USHORT
+    """Depth encoding: 0 raw uint16, 1 zlib-compressed uint16 (2 = OCCI, unsupported)."""
+    color_width: int = 0
+    """Colour image width, pixels."""
+    color_height: int = 0
+    """Colour image height, pixels."""
+    depth_width: int = 0
+    """Depth image width, pixels."""
+    depth_height: int = 0
+    """Depth image height, pixels."""
+    depth_shift: float = 1000.0
+    """Stored depth value per metre (1000 = millimetres)."""
+    num_frames: int = 0
+    """Frame count from the header (a writer fills in the true count)."""
+
+    @classmethod
+    def from_intrinsics(
+        cls,
+        color: Intrinsics,
+        depth: Intrinsics,
+        sensor_name: str = "cgisnet",
+        depth_shift: float = 1000.0,
+        num_frames: int = 0,
+    ) -> SensHeader:
+        """A JPEG / zlib header for cameras `color` and `depth` (identity extrinsics)."""
+        return cls(
+            sensor_name=sensor_name,
+            intrinsic_color=color.matrix4.astype(np.float32),
+            intrinsic_depth=depth.matrix4.astype(np.float32),
+            color_width=color.width,
+            color_height=color.height,
+            depth_width=depth.width,
+            depth_height=depth.height,
+            depth_shift=depth_shift,
+            num_frames=num_frames,
+        )
+
+    @property
+    def color_intrinsics(self) -> Intrinsics:
+        """The colour camera as `Intrinsics`."""
+        return Intrinsics.from_matrix(self.intrinsic_color, self.color_width, self.color_height)
+
+    @property
+    def depth_intrinsics(self) -> Intrinsics:
+        """The depth camera as `Intrinsics`."""
+        return Intrinsics.from_matrix(self.intrinsic_depth, self.depth_width, self.depth_height)
+
+
+def pack_header(header: SensHeader, num_frames: int) -> bytes:
+    """The header bytes, with `num_frames` as the frame count."""
+    name = header.sensor_name.encode("utf-8")
+    mats = [
+        np.asarray(m, np.float32).reshape(16)
+        for m in (
+            header.intrinsic_color,
+            header.extrinsic_color,
+            header.intrinsic_depth,
+            header.extrinsic_depth,
+        )
+    ]
+    return b"".join(
+        [
+            VERSION_STRUCT.pack(header.version),
+            U64.pack(len(name)),
+            name,
+            MATRICES_STRUCT.pack(*np.concatenate(mats)),
+            HEADER_TAIL_STRUCT.pack(
+                header.color_compression,
+                header.depth_compression,
+                header.color_width,
+                header.color_height,
+                header.depth_width,
+                header.depth_height,
+                header.depth_shift,
+                num_frames,
+            ),
+        ]
+    )
+
+
+def _read_exact(f, n: int, path: Path, field_name: str) -> bytes:
+    data = f.read(n)
+    if len(data) != n:
+        raise FormatError(path, field_name, f"{n} bytes", f"{len(data)} bytes (file truncated)")
+    return data
+
+
+def read_header(f, path: Path, file_size: int) -> SensHeader:
+    """Parse the header from an open binary file positioned at byte 0."""
+    (version,) = VERSION_STRUCT.unpack(_read_exact(f, 4, path, "header version"))
+    if version != SENS_VERSION:
+        raise FormatError(path, "header version", str(SENS_VERSION), str(version))
+    (name_len,) = U64.unpack(_read_exact(f, 8, path, "header sensor name length"))
+    if name_len > file_size:
+        raise FormatError(
+            path, "header sensor name length", "a length within the file", str(name_len)
+        )
+    name = _read_exact(f, name_len, path, "header sensor name").decode("utf-8", errors="replace")
+    mats = np.array(
+        MATRICES_STRUCT.unpack(_read_exact(f, 256, path, "header matrices")), np.float32
+    )
+    mats = mats.reshape(4, 4, 4)
+    tail = HEADER_TAIL_STRUCT.unpack(_read_exact(f, HEADER_TAIL_STRUCT.size, path, "header sizes"))
+    color_c, depth_c, cw, ch, dw, dh, shift, n = tail
+    if color_c not in COLOR_COMPRESSION:
+        raise FormatError(path, "header colour compression", "0, 1 or 2", str(color_c))
+    if depth_c not in DEPTH_COMPRESSION:
+        raise FormatError(path, "header depth compression", "0, 1 or 2", str(depth_c))
+    if min(cw, ch, dw, dh) == 0:
+        raise FormatError(path, "header image sizes", "positive sizes", f"{cw}x{ch}, {dw}x{dh}")
+    if not (np.isfinite(shift) and shift > 0):
+        raise FormatError(path, "header depth shift", "a positive number", str(shift))
+    return SensHeader(
+        version,
+        name,
+        mats[0],
+        mats[1],
+        mats[2],
+        mats[3],
+        color_c,
+        depth_c,
+        cw,
+        ch,
+        dw,
+        dh,
+        float(shift),
+        n,
+    )
+
+
+def depth_to_mm(depth: np.ndarray, depth_shift: float) -> np.ndarray:
+    """Stored depth values → uint16 millimetres (identity for ScanNet's shift of 1000)."""
+    if depth_shift == 1000.0:
+        return depth
+    mm = np.rint(depth.astype(np.float64) * (1000.0 / depth_shift))
+    return np.clip(mm, 0, 65535).astype(np.uint16)
+
+
+@dataclass
+class SensFrame:
+    """One frame record of a `.sens` file, images still encoded."""
+
+    index: int
+    """Frame number in the file (0-based)."""
+    pose: np.ndarray
+    """Camera-to-world, 4 × 4 float64 (-inf where tracking was lost)."""
+    color_timestamp: int
+    """Colour timestamp (microseconds in ScanNet)."""
+    depth_timestamp: int
+    """Depth timestamp."""
+    color_bytes: bytes
+    """Encoded colour image (a JPEG for ScanNet)."""
+    depth_bytes: bytes
+    """Encoded depth (zlib-compressed uint16 for ScanNet)."""
+    source: Path | None = None
+    """The `.sens` file this came from (named in decoding errors)."""
+
+    def _where(self, what: str) -> tuple[Path, str]:
+        return (self.source or Path("<sens frame>"), f"frame {self.index} {what}")
+
+    def color(self, header: SensHeader | None = None) -> np.ndarray:
+        """Decoded colour, uint8 (H, W, 3) RGB. With `header`, its encoding and size are checked."""
+        compression = COLOR_JPEG if header is None else header.color_compression
+        if compression == 0:
+            if header is None:
+                raise ValueError("raw colour needs the header for its size")
+            shape = (header.color_height, header.color_width, 3)
+            if len(self.color_bytes) != int(np.prod(shape)):
+                raise FormatError(
+                    *self._where("colour"),
+                    f"{np.prod(shape)} raw RGB bytes",
+                    str(len(self.color_bytes)),
+                )
+            return np.frombuffer(self.color_bytes, np.uint8).reshape(shape).copy()
+        if compression not in (1, 2):
+            raise FormatError(
+                *self._where("colour"),
+                "JPEG, PNG or raw colour",
+                COLOR_COMPRESSION.get(compression, str(compression)),
+            )
+        try:
+            with Image.open(io.BytesIO(self.color_bytes)) as img:
+                img.load()
+                rgb = np.asarray(img if img.mode == "RGB" else img.convert("RGB"))
+        except (OSError, ValueError, SyntaxError) as e:
+            raise FormatError(*self._where("colour"), "a decodable JPEG/PNG image", str(e)) from e
+        if header is not None and rgb.shape[:2] != (header.color_height, header.color_width):
+            raise FormatError(
+                *self._where("colour"),
+                f"{header.color_width}x{header.color_height} pixels",
+                f"{rgb.shape[1]}x{rgb.shape[0]}",
+            )
+        return rgb
+
+    def depth(self, header: SensHeader) -> np.ndarray:
+        """Decoded depth as stored, uint16 (H, W) (millimetres when depth_shift is 1000)."""
+        if header.depth_compression == DEPTH_ZLIB_USHORT:
+            try:
+                raw = zlib.decompress(self.depth_bytes)
+            except zlib.error as e:
+                raise FormatError(*self._where("depth"), "zlib-compressed uint16", str(e)) from e
+        elif header.depth_compression == 0:
+            raw = self.depth_bytes
+        else:
+            raise FormatError(
+                *self._where("depth"),
+                "zlib or raw uint16 depth",
+                DEPTH_COMPRESSION.get(header.depth_compression),
+            )
+        expected = header.depth_width * header.depth_height * 2
+        if len(raw) != expected:
+            raise FormatError(
+                *self._where("depth"),
+                f"{expected} bytes ({header.depth_width}x{header.depth_height} uint16)",
+                f"{len(raw)} bytes",
+            )
+        depth = np.frombuffer(raw, "<u2").reshape(header.depth_height, header.depth_width)
+        return depth.astype(np.uint16)  # native byte order, writable copy
