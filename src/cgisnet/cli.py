@@ -15,11 +15,13 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("cgisnet.synth.cli", "generate a synthetic indoor world in ScanNet's layout"),
     "import-rgbd": ("cgisnet.rgbd.cli", "import a posed RGB-D sequence as a ScanNet-layout scan"),
+    "build": ("cgisnet.build.cli", "build the ScanNetPR place-recognition dataset from scans"),
     "demo": ("cgisnet.demo", "run the whole pipeline on a generated world"),
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only the module of `command` (if any) is imported to add its arguments."""
     parser = argparse.ArgumentParser(
         prog="cgisnet", description="Indoor place recognition from RGB point clouds (CGiS-Net)."
     )
@@ -28,13 +30,18 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         p.set_defaults(_module=module)
-        importlib.import_module(module).add_arguments(p)
+        if name == command:
+            importlib.import_module(module).add_arguments(p)
     return parser
+
+
+def _chosen_command(argv: list[str]) -> str | None:
+    return next((a for a in argv if not a.startswith("-")), None)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    parser = build_parser()
+    parser = build_parser(_chosen_command(argv))
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
