@@ -9,14 +9,12 @@ import pytest
 
 from cgisnet.build.config import BuildConfig
 from cgisnet.build.crop import (
-    apply_transform,
     crop_frame,
     depth_aabb,
-    grid_subsample_fast,
     visible_mask,
     zbuffer_mask,
 )
-from cgisnet.geometry import backproject_depth, grid_subsample, invert_pose
+from cgisnet.geometry import backproject_depth, invert_pose, transform_points
 
 
 def _frame(rng, scene, camera, eye=(0.5, 0.4, 1.3), target=(3.0, 2.5, 1.0), n=4000, splat=0):
@@ -39,17 +37,6 @@ def test_depth_aabb_is_the_box_of_the_back_projection(small_camera, ref):
     np.testing.assert_allclose(lo, rlo, atol=1e-12)
     np.testing.assert_allclose(hi, rhi, atol=1e-12)
     assert depth_aabb(np.zeros_like(depth), small_camera) is None
-
-
-def test_grid_subsample_fast_equals_geometry_grid_subsample():
-    rng = np.random.default_rng(1)
-    pts = rng.normal(0, 0.3, (5000, 3))
-    rgb = rng.integers(0, 256, (5000, 3)).astype(np.uint8)
-    lab = rng.integers(0, 5, 5000)
-    a = grid_subsample_fast(pts, 0.04, rgb, lab)
-    b = grid_subsample(pts, 0.04, rgb.astype(np.float64), lab)
-    for x, y in zip(a, b, strict=True):
-        np.testing.assert_array_equal(x, y)
 
 
 @pytest.mark.parametrize("recipe", ["official", "visible"])
@@ -79,12 +66,12 @@ def test_official_keeps_what_is_behind_walls_and_visible_does_not(small_camera, 
     all_xyz = np.concatenate([xyz, hidden.astype(np.float32)])
     all_rgb = np.concatenate([rgb, np.zeros((400, 3), np.uint8)])
     all_lab = np.concatenate([label, np.full(400, 7, np.int32)])
-    cam = apply_transform(invert_pose(pose), hidden)
+    cam = transform_points(invert_pose(pose), hidden)
     lo, hi = depth_aabb(depth, small_camera)
     in_box = np.all((cam >= lo) & (cam <= hi), axis=1)
     assert in_box.sum() > 50  # the official box contains (much of) it
     cfg = BuildConfig(crop="visible", visible_far_m=8.0)
-    cam_all = apply_transform(invert_pose(pose), all_xyz)
+    cam_all = transform_points(invert_pose(pose), all_xyz)
     keep = visible_mask(cam_all, depth, small_camera, 0.1, 8.0, 0.05, 0.01)
     assert not keep[-400:].any() and keep[:-400].sum() > 100
     # Label 7 marks the hidden cube (the room has no 7): official keeps it, visible does not.
@@ -105,7 +92,7 @@ def test_official_keeps_what_is_behind_walls_and_visible_does_not(small_camera, 
 def test_visible_keeps_no_point_behind_the_depth(small_camera, scene, ref):
     rng = np.random.default_rng(4)
     xyz, _, _, pose, depth = _frame(rng, scene, small_camera)
-    cam = apply_transform(invert_pose(pose), xyz)
+    cam = transform_points(invert_pose(pose), xyz)
     keep = visible_mask(cam, depth, small_camera, 0.1, 4.0, 0.05, 0.01)
     assert keep.sum() > 100
     want = [ref.is_visible(p, depth, small_camera, 0.1, 4.0, 0.05, 0.01) for p in cam]
@@ -119,7 +106,7 @@ def test_visible_keeps_no_point_behind_the_depth(small_camera, scene, ref):
 def test_zbuffer_matches_reference(small_camera, scene, ref):
     rng = np.random.default_rng(5)
     xyz, _, _, pose, _ = _frame(rng, scene, small_camera)
-    cam = apply_transform(invert_pose(pose), xyz)
+    cam = transform_points(invert_pose(pose), xyz)
     got = zbuffer_mask(cam, small_camera, 0.1, 4.0, 0.05)
     np.testing.assert_array_equal(got, ref.zbuffer_visible(cam, small_camera, 0.1, 4.0, 0.05))
     assert 0 < got.sum() < len(cam)

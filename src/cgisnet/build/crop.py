@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from cgisnet.build.config import BuildConfig
-from cgisnet.geometry import Intrinsics, invert_pose
-from cgisnet.geometry.grid import majority_per_group
+from cgisnet.geometry import Intrinsics, invert_pose, transform_points
+from cgisnet.geometry.grid import grid_subsample
 
 
 @dataclass
@@ -42,16 +42,6 @@ class FrameCloud:
     """Points of the reconstruction in the first crop (box or visible set)."""
     num_sphere: int
     """Points left after the sphere crop (before the grid)."""
-
-
-def apply_transform(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """`transform` (4, 4) applied to (N, 3) points, float64, one axis at a time (deterministic)."""
-    t = np.asarray(transform, np.float64)
-    p = np.asarray(points, np.float64)
-    out = np.empty((len(p), 3), np.float64)
-    for k in range(3):
-        out[:, k] = p[:, 0] * t[k, 0] + p[:, 1] * t[k, 1] + p[:, 2] * t[k, 2] + t[k, 3]
-    return out
 
 
 def depth_aabb(
@@ -161,38 +151,12 @@ def zbuffer_mask(
     return out
 
 
-def grid_subsample_fast(
-    points: np.ndarray, dl: float, features: np.ndarray, labels: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Same result as `geometry.grid_subsample` (bit for bit), ~4x faster: voxel keys packed into
-    one int64 and sorted once, sums by `np.bincount` (which adds in input order, like np.add.at)."""
-    points = np.asarray(points, np.float64)
-    if len(points) == 0:
-        return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32), labels[:0]
-    origin = np.floor(points.min(axis=0) / dl) * dl
-    keys = np.floor((points - origin) / dl).astype(np.int64)
-    dims = keys.max(axis=0) + 1
-    packed = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]  # lexicographic order
-    order = np.argsort(packed)  # equal keys get one cell id whatever their order: no need of stable
-    sorted_keys = packed[order]
-    new_cell = np.r_[False, sorted_keys[1:] != sorted_keys[:-1]]
-    inverse = np.empty(len(packed), np.int64)
-    inverse[order] = np.cumsum(new_cell)
-    m = int(inverse[order[-1]]) + 1
-    counts = np.bincount(inverse, minlength=m)[:, None]
-    pts = np.stack([np.bincount(inverse, points[:, k], m) for k in range(3)], axis=1) / counts
-    feats = np.asarray(features, np.float64)
-    mean_f = np.stack([np.bincount(inverse, feats[:, k], m) for k in range(feats.shape[1])], 1)
-    mean_f = mean_f / counts
-    return pts.astype(np.float32), mean_f.astype(np.float32), majority_per_group(inverse, labels, m)
-
-
 def first_crop_region_world(
     pose: np.ndarray, lo: np.ndarray, hi: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """World-space AABB of the camera-frame box [lo, hi] (a cheap superset for pre-filtering)."""
     corners = np.array(np.meshgrid(*zip(lo, hi, strict=True), indexing="ij")).reshape(3, -1).T
-    world = apply_transform(pose, corners)
+    world = transform_points(pose, corners)
     return world.min(axis=0), world.max(axis=0)
 
 
@@ -232,7 +196,7 @@ def crop_frame(
     # result is identical to cropping the whole reconstruction.
     wlo, whi = first_crop_region_world(pose, *box)
     cand = np.flatnonzero(box_mask(xyz_world, wlo, whi))
-    pts = apply_transform(invert_pose(pose), xyz_world[cand])
+    pts = transform_points(invert_pose(pose), xyz_world[cand])
     if cfg.crop == "official":
         keep = box_mask(pts, *box)
     elif depth_m is not None:
@@ -255,7 +219,7 @@ def crop_frame(
     cand, pts = cand[in_sphere], pts[in_sphere]
     if len(pts) < max(cfg.min_points, 1):
         return None
-    sub, colour, sub_label = grid_subsample_fast(pts, cfg.grid_m, rgb[cand], label[cand])
+    sub, colour, sub_label = grid_subsample(pts, cfg.grid_m, rgb[cand], label[cand])
     if len(sub) < max(cfg.min_points, 1):
         return None
     centroid = sub.astype(np.float64).mean(axis=0)
@@ -264,7 +228,7 @@ def crop_frame(
         rgb=np.clip(np.rint(colour), 0, 255).astype(np.uint8),
         label=sub_label.astype(np.int32),
         centroid_camera=centroid,
-        centroid_world=apply_transform(pose, centroid[None])[0],
+        centroid_world=transform_points(pose, centroid[None])[0],
         num_first_crop=int(keep.sum()),
         num_sphere=len(pts),
     )

@@ -23,11 +23,10 @@ from tqdm import tqdm
 from cgisnet.build.artifacts import read_json_or_none, tree_fingerprint, write_json
 from cgisnet.build.clouds import RECORD_FORMAT, is_up_to_date, record_path
 from cgisnet.build.config import BuildConfig, stable_hash
-from cgisnet.build.crop import apply_transform
 from cgisnet.build.keyframes import SKIP_INVALID_POSE, Decision
 from cgisnet.build.ply import read_cloud_ply
 from cgisnet.errors import FormatError
-from cgisnet.geometry import is_valid_pose
+from cgisnet.geometry import is_valid_pose, transform_points
 
 log = logging.getLogger(__name__)
 
@@ -86,7 +85,7 @@ def read_release_scan(scan_dir: Path, centroid_fallback: str = "error") -> dict:
                     unmeaned_path, "file", f"the un-meaned twin of {meaned_path.name}"
                 )
             centroid_cam = read_cloud_ply(unmeaned_path).xyz.astype(np.float64).mean(axis=0)
-            centroid_world = apply_transform(pose, centroid_cam[None])[0]
+            centroid_world = transform_points(pose, centroid_cam[None])[0]
             source = UNMEANED_DIR
         else:
             centroid_cam, centroid_world, source = None, pose[:3, 3].copy(), "camera_centre"

@@ -27,6 +27,14 @@ def invert_pose(pose: np.ndarray) -> np.ndarray:
 
 
 def transform_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply a 4 × 4 transform to (N, 3) points."""
-    pose = np.asarray(pose, dtype=np.float64)
-    return np.asarray(points, dtype=np.float64) @ pose[:3, :3].T + pose[:3, 3]
+    """Apply a 4 × 4 transform to (N, 3) points, float64.
+
+    Written one output axis at a time rather than as a BLAS matmul, so the result does not depend on
+    the thread count or the batch it is computed in (builds are byte-reproducible).
+    """
+    t = np.asarray(pose, dtype=np.float64)
+    p = np.asarray(points, dtype=np.float64)
+    out = np.empty((len(p), 3), np.float64)
+    for k in range(3):
+        out[:, k] = p[:, 0] * t[k, 0] + p[:, 1] * t[k, 1] + p[:, 2] * t[k, 2] + t[k, 3]
+    return out
