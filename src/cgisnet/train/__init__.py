@@ -1,0 +1,1 @@
+"""Training: shared plumbing (devices, checkpoints, RNG, metrics, curves, DDP) and the two stages."""
