@@ -26,3 +26,17 @@ def shared_data_dir(name: str) -> Path:
 def hololens_office() -> Path:
     """The real HoloLens RGB-D sequence of ../shared/data/hololens-office (read-only)."""
     return shared_data_dir("hololens-office")
+
+
+@pytest.fixture(scope="session")
+def tiny_world(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small synthetic world in ScanNet's layout (`cgisnet.synth.config.tiny_config()`: 3 scenes
+    × 2 scans, one scene per split, 15 exported frames per scan, 96 × 72 colour, 64 × 48 depth),
+    generated once per session; returns its root (scans/, scans_test/, tsv, split files).
+    Treat it as read-only."""
+    from cgisnet.synth import generate_world
+    from cgisnet.synth.config import tiny_config
+
+    root = tmp_path_factory.mktemp("tiny_world")
+    generate_world(tiny_config(), root)
+    return root
