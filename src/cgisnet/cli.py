@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "import-rgbd": ("cgisnet.rgbd.cli", "import a posed RGB-D sequence as a ScanNet-layout scan"),
     "build": ("cgisnet.build.cli", "build the ScanNetPR place-recognition dataset from scans"),
     "demo": ("cgisnet.demo", "run the whole pipeline on a generated world"),
+    "report": ("cgisnet.report.cli", "tables, plots and figures from results.json"),
 }
 
 

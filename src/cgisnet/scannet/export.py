@@ -64,9 +64,11 @@ def write_frame(
     depth_mm: np.ndarray,
     pose: np.ndarray,
     jpeg_quality: int = 90,
+    png_compress_level: int = 6,
 ) -> None:
     """Write frame `index`: colour JPEG (an array, or JPEG bytes copied as they are), 16-bit depth
-    PNG in millimetres, and the 4 × 4 pose as text."""
+    PNG in millimetres, and the 4 × 4 pose as text. `png_compress_level` (0–9, zlib) trades depth
+    file size for speed."""
     if index < 0:
         raise ValueError(f"frame index must be >= 0, got {index}")
     if isinstance(color, bytes | bytearray | memoryview):
@@ -91,7 +93,9 @@ def write_frame(
     # Pose last: export_frame_ids counts a frame only once colour, depth and pose all exist.
     atomic_write_bytes(frame_path(scan_dir, COLOR_DIR, index), color_jpeg)
     with atomic_open(frame_path(scan_dir, DEPTH_DIR, index), "wb") as f:
-        Image.fromarray(depth_mm).save(f, format="PNG")  # mode I;16: reads back bit-exact
+        Image.fromarray(depth_mm).save(
+            f, format="PNG", compress_level=png_compress_level
+        )  # mode I;16: reads back bit-exact
     write_matrix_txt(frame_path(scan_dir, POSE_DIR, index), pose)
 
 

@@ -143,7 +143,9 @@ def _write_frames(
         for i in indices:
             color, depth = render(i, poses_room[i], float(exposure[i]))
             if export and i % cfg.export_frame_skip == 0:
-                write_frame(scan_dir, i, color, depth, poses[i], cfg.jpeg_quality)
+                write_frame(
+                    scan_dir, i, color, depth, poses[i], cfg.jpeg_quality, png_compress_level=1
+                )
             yield poses[i], color, depth
 
     if cfg.format in ("sens", "both"):

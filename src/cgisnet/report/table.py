@@ -1,0 +1,191 @@
+"""Markdown tables from results documents, in the layout of the paper's Table I.
+
+Each of our runs is matched to a paper row by its method name (`paper_key`), and the paper's
+figures (ScanNetPR test split, Ming et al., IROS 2022, Table I) stand in columns beside ours.
+Our figures are on whatever dataset the results say; the table states both.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class PaperRow:
+    key: str
+    """Canonical method name our results use (`results["method"]`)."""
+    label: str
+    """The method as the paper's table names it."""
+    inputs: str
+    """What the method sees."""
+    recall_percent: tuple[float, float, float]
+    """The paper's Average Recall @1, @2, @3 (%), ScanNetPR test."""
+
+
+PAPER_TABLE_I: tuple[PaperRow, ...] = (
+    PaperRow("sift_bow", "SIFT + BoW", "RGB images", (16.16, 21.17, 24.38)),
+    PaperRow("netvlad", "NetVLAD", "RGB images", (21.77, 33.81, 41.49)),
+    PaperRow("pointnetvlad", "PointNetVLAD", "points", (5.31, 7.50, 9.99)),
+    PaperRow("minkloc3d", "MinkLoc3D", "points", (3.32, 5.81, 8.27)),
+    PaperRow("indoor_dh3d", "Indoor DH3D", "RGB points", (16.10, 21.92, 25.30)),
+    PaperRow("cgisnet", "CGiS-Net (default)", "RGB points", (61.12, 70.23, 75.06)),
+    PaperRow("cgisnet_no_colour", "CGiS-Net w/o colour", "points", (39.62, 50.92, 56.14)),
+    PaperRow("cgisnet_no_geometry", "CGiS-Net w/o geometry", "RGB points", (40.07, 51.28, 58.96)),
+    PaperRow("cgisnet_no_semantics", "CGiS-Net w/o semantics", "RGB points", (54.95, 64.49, 70.36)),
+    PaperRow("cgisnet_fixed_density", "CGiS-Net fixed density", "points", (31.58, 42.29, 48.93)),
+)
+PAPER_DATASET = "ScanNetPR test (paper, Table I)"
+
+_ALIASES = {
+    "sift": "sift_bow",
+    "siftbow": "sift_bow",
+    "sift_bow_rgb": "sift_bow",
+    "dh3d": "indoor_dh3d",
+    "minkloc": "minkloc3d",
+    "pnv": "pointnetvlad",
+    "default": "cgisnet",
+    "paper": "cgisnet",
+    "cgis_net": "cgisnet",
+    "cgisnet_default": "cgisnet",
+    "cgisnet_paper": "cgisnet",
+}
+_ABLATIONS = {
+    "no_colour": ("no_colour", "no_color", "wo_colour", "wo_color", "without_colour", "nocolor"),
+    "no_geometry": ("no_geometry", "wo_geometry", "without_geometry", "3_layer_feat"),
+    "no_semantics": ("no_semantics", "wo_semantics", "without_semantics", "from_scratch"),
+    "fixed_density": ("fixed_density", "fixed_4096", "fixed"),
+}
+
+
+def normalise_name(method: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "_", method.lower()).strip("_")
+
+
+def paper_key(method: str) -> str | None:
+    """The paper row a method name refers to (e.g. "CGiS-Net w/o colour" → cgisnet_no_colour)."""
+    name = normalise_name(method)
+    name = _ALIASES.get(name, name)
+    keys = {row.key for row in PAPER_TABLE_I}
+    if name in keys:
+        return name
+    suffix = re.sub(r"^(cgis_?net_?)", "", name)
+    suffix = re.sub(r"^w_o_", "wo_", suffix)
+    for ablation, spellings in _ABLATIONS.items():
+        if suffix in spellings:
+            return f"cgisnet_{ablation}"
+    return None
+
+
+def _pct(value: float | None) -> str:
+    return "—" if value is None else f"{100.0 * value:.2f}"
+
+
+def _num(value: float | None, fmt: str) -> str:
+    return "—" if value is None else format(value, fmt)
+
+
+def dataset_label(results: dict) -> str:
+    ds = results.get("dataset", {})
+    return f"{ds.get('name') or ds.get('root') or '?'} / {ds.get('split', '?')}"
+
+
+def _recall(results: dict, k: int) -> float | None:
+    return results.get("recall_at_k", {}).get(str(k))
+
+
+def table_one(results_list: Sequence[dict]) -> str:
+    """Table I: paper rows in the paper's order, each with our runs of that method beside it."""
+    lines = [
+        "| Method | Input | Our dataset | R@1 | R@2 | R@3 | Paper R@1 | Paper R@2 | Paper R@3 |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    matched: set[int] = set()
+    for row in PAPER_TABLE_I:
+        paper = [f"{v:.2f}" for v in row.recall_percent]
+        ours = [(i, r) for i, r in enumerate(results_list) if paper_key(r["method"]) == row.key]
+        matched.update(i for i, _ in ours)
+        if not ours:
+            lines.append(f"| {row.label} | {row.inputs} | — | — | — | — | {' | '.join(paper)} |")
+        for _, r in ours:
+            rec = [_pct(_recall(r, k)) for k in (1, 2, 3)]
+            lines.append(
+                f"| {row.label} (ours: `{r['method']}`) | {row.inputs} | {dataset_label(r)} | "
+                f"{' | '.join(rec)} | {' | '.join(paper)} |"
+            )
+    for i, r in enumerate(results_list):
+        if i not in matched:
+            rec = [_pct(_recall(r, k)) for k in (1, 2, 3)]
+            lines.append(
+                f"| `{r['method']}` (no paper row) | — | {dataset_label(r)} | {' | '.join(rec)} "
+                "| — | — | — |"
+            )
+    return "\n".join(lines)
+
+
+def details_table(results_list: Sequence[dict]) -> str:
+    """Our runs beyond Table I: more ranks, top-1 statistics, sizes, time and memory."""
+    lines = [
+        "| Method | Dataset | DB | Queries | R@5 | R@10 | R@25 | R@1% (K) | Top-1 same scan | "
+        "Top-1 success dist. mean / max (m) | Descriptor s/query | Search s/query | Peak MiB |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in results_list:
+        ds = r.get("dataset", {})
+        top1 = r.get("top1", {})
+        succ = top1.get("success_centroid_m", {}) or {}
+        one = r.get("recall_at_top_1_percent")
+        one_pct = "—" if not one else f"{_pct(one['recall'])} ({one['k']})"
+        timing = r.get("timing", {})
+        lines.append(
+            f"| `{r['method']}` | {dataset_label(r)} | {ds.get('database', '—')} | "
+            f"{ds.get('queries', '—')} | {_pct(_recall(r, 5))} | {_pct(_recall(r, 10))} | "
+            f"{_pct(_recall(r, 25))} | {one_pct} | {_pct(top1.get('same_scan_fraction'))} | "
+            f"{_num(succ.get('mean'), '.2f')} / {_num(succ.get('max'), '.2f')} | "
+            f"{_num(timing.get('descriptor_s_per_query'), '.4f')} | "
+            f"{_num(timing.get('search_s_per_query'), '.2e')} | "
+            f"{_num(r.get('memory', {}).get('peak_rss_mib'), '.0f')} |"
+        )
+    return "\n".join(lines)
+
+
+def per_scene_table(results: dict, ks: Sequence[int] = (1, 2, 3)) -> str:
+    """Recall@K per scene of one run (scenes sorted by name)."""
+    head = " | ".join(f"R@{k}" for k in ks)
+    lines = [f"| Scene | DB | Queries | {head} |", "|---|---:|---:|" + "---:|" * len(ks)]
+    for scene, s in sorted(results.get("per_scene", {}).items()):
+        rec = " | ".join(_pct(s["recall_at_k"].get(str(k))) for k in ks)
+        lines.append(f"| {scene} | {s['database']} | {s['queries']} | {rec} |")
+    return "\n".join(lines)
+
+
+def markdown_report(results_list: Sequence[dict], figures: Sequence[str] = ()) -> str:
+    """The whole Markdown page: Table I with the paper beside ours, details, per-scene tables."""
+    datasets = sorted({dataset_label(r) for r in results_list})
+    parts = [
+        "# Place recognition results",
+        "",
+        "## Table I — Average Recall (%)",
+        "",
+        f"Paper columns: the figures published for **{PAPER_DATASET}** (Ming et al., CGiS-Net, "
+        "IROS 2022). Our columns: the runs below, on **" + ", ".join(datasets) + "** — "
+        "different data unless that is ScanNetPR's test split, so compare with care.",
+        "",
+        table_one(results_list),
+        "",
+        "## Our runs in more detail",
+        "",
+        details_table(results_list),
+        "",
+    ]
+    for fig in figures:
+        parts += [f"![{fig}]({fig})", ""]
+    for r in results_list:
+        parts += [
+            f"## Per scene: `{r['method']}` on {dataset_label(r)}",
+            "",
+            per_scene_table(r),
+            "",
+        ]
+    return "\n".join(parts)

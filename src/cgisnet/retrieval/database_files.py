@@ -1,0 +1,145 @@
+"""The on-disk layout of a place database folder, and its checks (no faiss here).
+
+    database.json     manifest: format, factory, metric, dim, count, search_parameters,
+                      sha256 + size of the two files below (written last = the folder is complete)
+    index.faiss       faiss.write_index of the index
+    metadata.jsonl    one JSON object per entry, entry order (no pickles)
+
+Every problem found on load is a FormatError naming the file and what was expected there.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cgisnet.errors import FormatError
+
+DATABASE_FORMAT = "cgisnet.place_database/1"
+MANIFEST_NAME = "database.json"
+INDEX_NAME = "index.faiss"
+METADATA_NAME = "metadata.jsonl"
+METRIC_NAMES = ("ip", "l2")
+
+
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file, read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def metadata_records(
+    metadata: Sequence[Mapping] | Mapping[str, Sequence] | None, n: int
+) -> list[dict]:
+    """Metadata as a list of n plain dicts (from a list of dicts or from columns)."""
+    if metadata is None:
+        return [{} for _ in range(n)]
+    if isinstance(metadata, Mapping):
+        columns = {str(k): plain_json(v) for k, v in metadata.items()}
+        lengths = {k: len(v) for k, v in columns.items()}
+        if any(length != n for length in lengths.values()):
+            raise ValueError(f"metadata columns must have {n} entries each, got {lengths}")
+        return [{k: columns[k][i] for k in columns} for i in range(n)]
+    records = [plain_json(dict(m)) for m in metadata]
+    if len(records) != n:
+        raise ValueError(f"{n} descriptors but {len(records)} metadata records")
+    return records
+
+
+def plain_json(obj: Any) -> Any:
+    """Numpy arrays/scalars and paths inside metadata to plain JSON types."""
+    if isinstance(obj, Mapping):
+        return {str(k): plain_json(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, list | tuple):
+        return [plain_json(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return obj.as_posix()
+    return obj
+
+
+def is_complete(folder: Path) -> bool:
+    """A folder is complete when its manifest parses and every file matches its checksum."""
+    try:
+        manifest = read_manifest(folder / MANIFEST_NAME)
+        for name in (INDEX_NAME, METADATA_NAME):
+            read_checked(folder / name, manifest["files"].get(name), folder / MANIFEST_NAME)
+    except (OSError, FormatError):
+        return False
+    return True
+
+
+def read_manifest(path: Path) -> dict:
+    """The parsed `database.json`, with its format and field types checked."""
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise FormatError(path, "file", "a place-database manifest", "no such file") from exc
+    except OSError as exc:  # e.g. the "folder" is a file
+        raise FormatError(path, "file", "a place-database manifest", str(exc)) from exc
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FormatError(path, "content", "valid JSON", str(exc)) from exc
+    if not isinstance(manifest, dict) or manifest.get("format") != DATABASE_FORMAT:
+        found = manifest.get("format") if isinstance(manifest, dict) else type(manifest).__name__
+        raise FormatError(path, "format", DATABASE_FORMAT, repr(found))
+    expected = {"factory": str, "metric": str, "dim": int, "count": int, "files": dict}
+    for key, kind in expected.items():
+        if not isinstance(manifest.get(key), kind):
+            raise FormatError(path, key, kind.__name__, repr(manifest.get(key)))
+    if manifest["metric"] not in METRIC_NAMES:
+        raise FormatError(path, "metric", f"one of {list(METRIC_NAMES)}", repr(manifest["metric"]))
+    return manifest
+
+
+def read_checked(path: Path, entry: Any, manifest_path: Path) -> bytes:
+    """The bytes of `path`, checked against the size and sha256 its manifest `entry` records.
+
+    Checking the very bytes that are then parsed means a file swapped by a concurrent save can
+    never be paired with another version's manifest.
+    """
+    if not isinstance(entry, dict) or not isinstance(entry.get("sha256"), str):
+        raise FormatError(manifest_path, f"files.{path.name}", "an entry with its sha256")
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError as exc:
+        raise FormatError(
+            path, "file", f"present (listed in {manifest_path.name})", "missing"
+        ) from exc
+    except OSError as exc:
+        raise FormatError(path, "file", "a readable file", str(exc)) from exc
+    if len(data) != entry.get("bytes"):
+        raise FormatError(path, "size", f"{entry.get('bytes')} bytes", f"{len(data)} bytes")
+    if hashlib.sha256(data).hexdigest() != entry["sha256"]:
+        raise FormatError(path, "sha256", entry["sha256"], "a different checksum (corrupt file)")
+    return data
+
+
+def parse_metadata(data: bytes, path: Path, count: int) -> list[dict]:
+    """`count` metadata dicts from the bytes of a JSON-lines file (`path` names it in errors)."""
+    try:
+        lines = data.decode("utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise FormatError(path, "content", "UTF-8 JSON lines", str(exc)) from exc
+    if len(lines) != count:
+        raise FormatError(path, "lines", f"{count} metadata records", str(len(lines)))
+    records = []
+    for n, line in enumerate(lines, 1):
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise FormatError(path, f"line {n}", "a JSON object", exc.msg) from exc
+        if not isinstance(record, dict):
+            raise FormatError(path, f"line {n}", "a JSON object", type(record).__name__)
+        records.append(record)
+    return records

@@ -1,0 +1,209 @@
+"""`results.json`: the one artifact of an evaluation, from which every report is made.
+
+Layout (format "cgisnet.results/1"; keys sorted, floats rounded to `FLOAT_DECIMALS` places, so
+two evaluations of the same checkpoint give byte-identical files apart from `VOLATILE_KEYS`):
+
+    format              "cgisnet.results/1"
+    method              the method's name (e.g. "cgisnet", "cgisnet_no_colour"; see report.table)
+    checkpoint          {"path": str | null, "sha256": str | null}
+    dataset             {"name", "root", "split", "database": int, "queries": int}
+    protocol            {"ks", "database_m", "success_m", "factory", "metric", "search_parameters"}
+    counts              {"database", "queries", "unanswerable_queries", "success_m"}
+    recall_at_k         {"1": fraction in [0, 1], "2": ..., ...}   (fractions, not percent)
+    recall_at_top_1_percent  {"k": int, "recall": fraction} or null (database < 100 entries)
+    per_scene           {scene: {"queries", "database", "recall_at_k": {...}}}
+    top1                {"same_scan_fraction", "success_centroid_m": {count, mean, median, max},
+                         "same_scan_centroid_m", "descriptor_l2_success", "descriptor_l2_failure"}
+    timing              {"descriptor_s_per_query", "search_s_per_query", "descriptor_s_total",
+                         "search_s_total", "database_build_s"}            (volatile)
+    memory              {"peak_rss_mib"}                                   (volatile)
+    config              the resolved configuration of the run (any JSON object)
+    keyframes           {id: {"scan", "scene", "cloud", "database": bool}} (clouds relative to root)
+    queries             [{"id", "retrieved": [db ids], "descriptor_l2": [index distances: plain
+                          L2, or inner products for metric "ip"], "centroid_m":
+                          [m or null if another scan], "success": [bool], "first_correct_rank":
+                          int (1-based) or null, "answerable": bool}], in query order
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import resource
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cgisnet.build.ply import atomic_write_bytes
+from cgisnet.errors import FormatError
+
+RESULTS_FORMAT = "cgisnet.results/1"
+FLOAT_DECIMALS = 6
+VOLATILE_KEYS = ("timing", "memory")
+"""Fields that legitimately differ between two runs of the same evaluation."""
+
+_REQUIRED = {
+    "format": str,
+    "method": str,
+    "checkpoint": dict,
+    "dataset": dict,
+    "protocol": dict,
+    "counts": dict,
+    "recall_at_k": dict,
+    "per_scene": dict,
+    "top1": dict,
+    "timing": dict,
+    "memory": dict,
+    "config": dict,
+    "keyframes": dict,
+    "queries": list,
+}
+_QUERY_KEYS = ("id", "retrieved", "descriptor_l2", "success")
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def peak_memory_mib() -> float:
+    """Peak resident memory of this process so far (getrusage maxrss), MiB."""
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / (1024.0 * 1024.0) if sys.platform == "darwin" else rss / 1024.0  # bytes vs KiB
+
+
+def _rounded(obj: Any) -> Any:
+    """Plain JSON types with floats rounded; non-finite floats become null."""
+    if isinstance(obj, dict):
+        return {str(k): _rounded(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_rounded(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _rounded(obj.tolist())
+    if isinstance(obj, bool | np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        value = float(obj)
+        return round(value, FLOAT_DECIMALS) if math.isfinite(value) else None
+    if isinstance(obj, Path):
+        return obj.as_posix()
+    return obj
+
+
+def make_results(
+    *,
+    method: str,
+    evaluation: dict,
+    dataset: dict,
+    protocol: dict,
+    timing: dict,
+    config: dict | None = None,
+    keyframes: dict | None = None,
+    checkpoint: str | Path | None = None,
+    memory_mib: float | None = None,
+) -> dict:
+    """The results document from `protocol.evaluate_retrieval`'s output and the run's context.
+
+    `dataset` needs at least "root" and "split" (database/query counts are filled in);
+    `checkpoint`, if given and a file, is hashed.
+    """
+    ckpt_path = None if checkpoint is None else Path(checkpoint)
+    counts = evaluation["counts"]
+    return _rounded(
+        {
+            "format": RESULTS_FORMAT,
+            "method": str(method),
+            "checkpoint": {
+                "path": None if ckpt_path is None else ckpt_path.as_posix(),
+                "sha256": file_sha256(ckpt_path) if ckpt_path and ckpt_path.is_file() else None,
+            },
+            "dataset": {
+                **dataset,
+                "name": dataset.get("name") or Path(str(dataset.get("root", ""))).name,
+                "database": counts["database"],
+                "queries": counts["queries"],
+            },
+            "protocol": protocol,
+            "counts": counts,
+            "recall_at_k": evaluation["recall_at_k"],
+            "recall_at_top_1_percent": evaluation.get("recall_at_top_1_percent"),
+            "per_scene": evaluation["per_scene"],
+            "top1": evaluation["top1"],
+            "timing": timing,
+            "memory": {"peak_rss_mib": peak_memory_mib() if memory_mib is None else memory_mib},
+            "config": config or {},
+            "keyframes": keyframes or {},
+            "queries": evaluation["queries"],
+        }
+    )
+
+
+def results_bytes(results: dict) -> bytes:
+    """Deterministic bytes: sorted keys, rounded floats, one space indent, trailing newline."""
+    return (
+        json.dumps(_rounded(results), sort_keys=True, indent=1, allow_nan=False) + "\n"
+    ).encode()
+
+
+def write_results(path: str | Path, results: dict) -> Path:
+    """Validate and write `results.json` atomically; returns the path."""
+    path = Path(path)
+    validate_results(_rounded(results), path)
+    atomic_write_bytes(path, results_bytes(results))
+    return path
+
+
+def read_results(path: str | Path) -> dict:
+    """Read and validate a `results.json`; a malformed file is a FormatError naming the field."""
+    path = Path(path)
+    try:
+        results = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise FormatError(path, f"line {exc.lineno}", "valid JSON", exc.msg) from exc
+    validate_results(results, path)
+    return results
+
+
+def stable_part(results: dict) -> dict:
+    """The results without the fields that differ between reruns (timing, memory)."""
+    return {k: v for k, v in results.items() if k not in VOLATILE_KEYS}
+
+
+def validate_results(results: Any, path: str | Path = "<results>") -> None:
+    """Raise FormatError(path, field, ...) unless `results` follows the layout above."""
+    if not isinstance(results, dict):
+        raise FormatError(path, "top level", "a JSON object", type(results).__name__)
+    if results.get("format") != RESULTS_FORMAT:
+        raise FormatError(path, "format", RESULTS_FORMAT, repr(results.get("format")))
+    for key, kind in _REQUIRED.items():
+        if not isinstance(results.get(key), kind):
+            raise FormatError(path, key, kind.__name__, type(results.get(key)).__name__)
+    for k, v in results["recall_at_k"].items():
+        if not k.isdigit() or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
+            raise FormatError(path, f"recall_at_k.{k}", "a fraction in [0, 1] under an integer K")
+    for key in ("database", "queries"):
+        if not isinstance(results["dataset"].get(key), int):
+            raise FormatError(path, f"dataset.{key}", "an integer count")
+    if len(results["queries"]) != results["dataset"]["queries"]:
+        raise FormatError(
+            path,
+            "queries",
+            f"{results['dataset']['queries']} entries",
+            str(len(results["queries"])),
+        )
+    known = results["keyframes"]
+    for n, q in enumerate(results["queries"]):
+        if not isinstance(q, dict) or any(key not in q for key in _QUERY_KEYS):
+            raise FormatError(path, f"queries[{n}]", f"an object with keys {list(_QUERY_KEYS)}")
+        if not len(q["retrieved"]) == len(q["success"]) == len(q["descriptor_l2"]):
+            raise FormatError(path, f"queries[{n}]", "retrieved/success/descriptor_l2 alike long")
+        if known and any(i not in known for i in [q["id"], *q["retrieved"]]):
+            raise FormatError(path, f"queries[{n}]", "ids listed under keyframes")

@@ -1,0 +1,77 @@
+"""Table I: our runs beside the paper's figures, matched by method name."""
+
+from __future__ import annotations
+
+import pytest
+
+from cgisnet.report.table import (
+    PAPER_TABLE_I,
+    markdown_report,
+    paper_key,
+    per_scene_table,
+    table_one,
+)
+from cgisnet.retrieval.results import read_results
+
+
+@pytest.mark.parametrize(
+    "name, key",
+    [
+        ("cgisnet", "cgisnet"),
+        ("CGiS-Net", "cgisnet"),
+        ("CGiS-Net (default)".split(" ")[0], "cgisnet"),
+        ("CGiS-Net w/o colour", "cgisnet_no_colour"),
+        ("no_color", "cgisnet_no_colour"),
+        ("cgisnet-no-geometry", "cgisnet_no_geometry"),
+        ("no_semantics", "cgisnet_no_semantics"),
+        ("fixed_density", "cgisnet_fixed_density"),
+        ("SIFT+BoW", "sift_bow"),
+        ("PointNetVLAD", "pointnetvlad"),
+        ("Indoor DH3D", "indoor_dh3d"),
+        ("MinkLoc3D", "minkloc3d"),
+        ("my_new_method", None),
+    ],
+)
+def test_paper_key(name, key):
+    assert paper_key(name) == key
+
+
+def test_paper_rows_are_the_papers():
+    rows = {r.key: r.recall_percent for r in PAPER_TABLE_I}
+    assert rows["cgisnet"] == (61.12, 70.23, 75.06)
+    assert rows["netvlad"] == (21.77, 33.81, 41.49)
+    assert rows["cgisnet_fixed_density"] == (31.58, 42.29, 48.93)
+    assert len(rows) == 10
+
+
+def test_table_from_two_results_files(evaluated):
+    paths, _ = evaluated
+    runs = [read_results(p) for p in paths]
+    table = table_one(runs)
+    lines = table.splitlines()
+    assert len(lines) == 2 + 10  # header, rule, one row per paper method (both runs match one)
+    ours = [line for line in lines if "(ours:" in line]
+    assert len(ours) == 2
+    for run, line in zip(runs, ours, strict=True):
+        for k in ("1", "2", "3"):
+            assert f"{100 * run['recall_at_k'][k]:.2f}" in line
+        assert "tiny / test" in line
+    assert "61.12 | 70.23 | 75.06" in ours[0] and "39.62 | 50.92 | 56.14" in ours[1]
+    assert any(
+        line.startswith("| SIFT + BoW | RGB images | — | — | — | — | 16.16") for line in lines
+    )
+    assert "Paper R@1" in lines[0]
+
+
+def test_unmatched_method_gets_its_own_row_and_page_labels_datasets(evaluated):
+    paths, _ = evaluated
+    run = read_results(paths[0])
+    run["method"] = "my_new_method"
+    table = table_one([run])
+    assert "`my_new_method` (no paper row)" in table
+    page = markdown_report([run], ["recall_at_k.png"])
+    assert "ScanNetPR test (paper, Table I)" in page and "**tiny / test**" in page
+    assert "![recall_at_k.png](recall_at_k.png)" in page
+    assert "R@25" in page and "Search s/query" in page
+    scenes = per_scene_table(run)
+    assert scenes.count("\n| scene") == len(run["per_scene"])
