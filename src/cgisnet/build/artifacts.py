@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from cgisnet.atomic import atomic_write_bytes
 from cgisnet.build.config import stable_hash
-from cgisnet.build.ply import atomic_write_bytes
 from cgisnet.errors import FormatError
 
 

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+from cgisnet.atomic import atomic_write_bytes
 from cgisnet.build.artifacts import json_bytes, read_json
 from cgisnet.build.clouds import record_path
 from cgisnet.build.config import BuildConfig, stable_hash
 from cgisnet.build.ground_truth import ground_truth_document, keyframe_id
-from cgisnet.build.ply import atomic_write_bytes
 from cgisnet.build.tuples import ScanKeyframes, tuples_document
 
 MANIFEST_FORMAT = "cgisnet.build.manifest/1"

@@ -8,14 +8,13 @@ The reader also accepts the authors' release files (numpy type names, label prop
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import plyfile
 
+from cgisnet.atomic import atomic_write_bytes
 from cgisnet.errors import FormatError
 
 CLOUD_DTYPE = np.dtype(
@@ -122,14 +121,3 @@ def read_cloud_ply(path: str | Path) -> Cloud:
     return Cloud(xyz=xyz, rgb=rgb, label=label, centroid_camera=centroid)
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write bytes to `path` atomically, creating parent folders."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

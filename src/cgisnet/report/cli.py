@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.build.ply import atomic_write_bytes
+from cgisnet.atomic import atomic_write_bytes
 from cgisnet.report.figures import RetrievalPair, top1_figure
 from cgisnet.report.html import cloud_path, write_query_page
 from cgisnet.report.plots import plot_recall_at_k

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from cgisnet.build.ply import atomic_write_bytes
+from cgisnet.atomic import atomic_write_bytes
 from cgisnet.errors import FormatError
 
 RESULTS_FORMAT = "cgisnet.results/1"

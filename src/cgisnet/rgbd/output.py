@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
-import os
-import secrets
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from cgisnet.atomic import atomic_write_bytes
 
 log = logging.getLogger(__name__)
 
@@ -76,19 +75,6 @@ class ImportSummary:
             f"({skipped}); fused {self.fused_points} points ({self.coarse_points} coarse), "
             f"extent {extent} m, {self.seconds:.1f} s -> {self.scan_dir}"
         )
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write to a temp file beside `path`, then rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        raise
 
 
 def write_json(path: Path, data: dict) -> None:

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cgisnet.atomic import atomic_write_text
 from cgisnet.errors import FormatError
-from cgisnet.scannet._io import atomic_write_text
 
 log = logging.getLogger(__name__)
 

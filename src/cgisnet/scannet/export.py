@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from cgisnet.atomic import atomic_open, atomic_write_bytes, atomic_write_text
 from cgisnet.errors import FormatError
 from cgisnet.geometry import Intrinsics
-from cgisnet.scannet._io import atomic_open, atomic_write_bytes, atomic_write_text, format_matrix
+from cgisnet.scannet._io import format_matrix
 from cgisnet.scannet.info import read_info
 
 log = logging.getLogger(__name__)

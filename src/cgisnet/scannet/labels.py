@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cgisnet.atomic import atomic_write_text
 from cgisnet.errors import FormatError
-from cgisnet.scannet._io import atomic_write_text
 from cgisnet.scannet.annotations import (
     SegGroup,
     read_aggregation,

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 from plyfile import PlyData, PlyElementParseError, PlyParseError
 
+from cgisnet.atomic import atomic_open
 from cgisnet.errors import FormatError
-from cgisnet.scannet._io import atomic_open
 
 log = logging.getLogger(__name__)
 

@@ -6,8 +6,8 @@ import re
 from collections.abc import Iterable
 from pathlib import Path
 
+from cgisnet.atomic import atomic_write_text
 from cgisnet.errors import FormatError
-from cgisnet.scannet._io import atomic_write_text
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import shutil
 import zlib
 from collections.abc import Iterator
@@ -15,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cgisnet.atomic import atomic_write_text
 from cgisnet.scannet import (
     ScanInfo,
     SensHeader,
@@ -239,13 +239,6 @@ def config_digest(cfg: SynthConfig) -> str:
     """A short hash of everything that decides a world's bytes (a finished scan is reused only
     by a run with the same digest)."""
     return hashlib.sha256(json.dumps(cfg.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write a text file atomically (temp file in the same folder, then rename)."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def read_marker(scan_dir: Path) -> dict | None:

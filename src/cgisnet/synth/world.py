@@ -27,12 +27,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from cgisnet.atomic import atomic_write_text
 from cgisnet.scannet import SPLITS, LabelRow, split_file_name, write_label_map, write_split
 from cgisnet.synth.capture import (
     IN_PROGRESS,
     MARKER,
     ScanJob,
-    atomic_write_text,
     config_digest,
     generate_scan,
     read_marker,
