@@ -16,6 +16,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("cgisnet.synth.cli", "generate a synthetic indoor world in ScanNet's layout"),
     "import-rgbd": ("cgisnet.rgbd.cli", "import a posed RGB-D sequence as a ScanNet-layout scan"),
     "build": ("cgisnet.build.cli", "build the ScanNetPR place-recognition dataset from scans"),
+    "train-segmentation": (
+        "cgisnet.train.cli_segmentation",
+        "stage 1: train the KPConv encoder-decoder for semantic segmentation",
+    ),
+    "extract": ("cgisnet.retrieval.cli_extract", "descriptors of a split's keyframes"),
+    "evaluate": ("cgisnet.retrieval.cli_evaluate", "the paper's protocol -> results.json"),
+    "query": ("cgisnet.retrieval.cli_query", "top-k places of a cloud from a saved database"),
     "demo": ("cgisnet.demo", "run the whole pipeline on a generated world"),
     "report": ("cgisnet.report.cli", "tables, plots and figures from results.json"),
 }

@@ -1,0 +1,199 @@
+"""`cgisnet query`: the top-k places of clouds (or of frames of a scan) from a saved database.
+
+    cgisnet query --database map/ --method histogram --cloud a.ply b.ply -k 5
+    cgisnet query --database map/ --method histogram --scan scans/scene0707_00 --frames 0:300:30
+
+A scan's frames are cropped out of its reconstruction exactly as the builder crops keyframes
+(`build.crop.crop_frame`, BuildConfig defaults, `--crop` recipe, or a build's `--build-config`),
+zero-meaned, then described. Frames that cannot be used (invalid pose, unreadable depth, empty
+crop) are skipped with a warning and counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from cgisnet.build.config import BuildConfig
+from cgisnet.build.ply import Cloud
+from cgisnet.errors import FormatError
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class QueryCloud:
+    """A cloud to look up, with what is known of where it was taken."""
+
+    key: str
+    """Its name: a PLY path, or `<scan>/<frame>` for a frame of a scan."""
+    cloud: Cloud
+    """Camera-frame, zero-meaned cloud (as the builder stores keyframes)."""
+    scan: str | None = None
+    """The scan it comes from, if known."""
+    centroid_world: np.ndarray | None = None
+    """(3,) world centroid of the cloud, if its pose is known."""
+
+
+def parse_frames(text: str) -> tuple[int, int | None, int]:
+    """START:STOP[:STEP] (STOP exclusive and may be empty = to the end) → (start, stop, step)."""
+    parts = text.split(":")
+    try:
+        if len(parts) not in (2, 3):
+            raise ValueError
+        start = int(parts[0]) if parts[0] else 0
+        stop = int(parts[1]) if parts[1] else None
+        step = int(parts[2]) if len(parts) == 3 and parts[2] else 1
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--frames expects START:STOP[:STEP] (e.g. 0:300:30), got {text!r}"
+        ) from None
+    if start < 0 or step < 1 or (stop is not None and stop <= start):
+        raise argparse.ArgumentTypeError(f"--frames {text}: need 0 <= START < STOP and STEP >= 1")
+    return start, stop, step
+
+
+def scan_frame_clouds(
+    scan_dir: str | Path, frames: tuple[int, int | None, int], cfg: BuildConfig | None = None
+) -> tuple[list[QueryCloud], dict[str, int]]:
+    """The keyframe-style clouds of a scan's frames in range(start, stop, step) that exist.
+
+    Returns the clouds and the count of skipped frames by reason. `cfg` = BuildConfig defaults.
+    """
+    from cgisnet.build.crop import crop_frame
+    from cgisnet.geometry import is_valid_pose
+    from cgisnet.scannet import Scan
+
+    cfg = BuildConfig() if cfg is None else cfg
+    scan = Scan(scan_dir)
+    start, stop, step = frames
+    ids = [i for i in scan.frame_ids() if i >= start and (stop is None or i < stop)]
+    ids = [i for i in ids if (i - start) % step == 0]
+    if not ids:
+        raise ValueError(f"{scan_dir}: no frames in {start}:{stop if stop is not None else ''}")
+    recon = scan.reconstruction(cfg.reconstruction)
+    labels = np.zeros(len(recon.xyz), np.int32) if recon.nyu40 is None else recon.nyu40
+    labels = np.asarray(labels, np.int32)
+    camera = scan.depth_intrinsics
+    out: list[QueryCloud] = []
+    skipped: dict[str, int] = {}
+    for i in ids:  # one frame's crop at a time: each is a vectorised pass over the reconstruction
+        try:
+            frame = scan.frame(i)
+        except (FormatError, OSError, ValueError) as exc:
+            log.warning("%s frame %d skipped: %s", scan.scan_id, i, exc)
+            skipped["corrupt_frame"] = skipped.get("corrupt_frame", 0) + 1
+            continue
+        if not is_valid_pose(frame.pose):
+            skipped["invalid_pose"] = skipped.get("invalid_pose", 0) + 1
+            continue
+        depth = frame.depth_m
+        intr = (
+            camera
+            if depth.shape == (camera.height, camera.width)
+            else camera.scaled(*depth.shape[::-1])
+        )
+        crop = crop_frame(recon.xyz, recon.rgb, labels, frame.pose, depth, intr, cfg)
+        if crop is None:
+            skipped["empty_crop"] = skipped.get("empty_crop", 0) + 1
+            continue
+        xyz = (crop.points_camera.astype(np.float64) - crop.centroid_camera).astype(np.float32)
+        cloud = Cloud(xyz=xyz, rgb=crop.rgb, label=crop.label, centroid_camera=crop.centroid_camera)
+        out.append(QueryCloud(f"{scan.scan_id}/{i}", cloud, scan.scan_id, crop.centroid_world))
+    for reason, count in skipped.items():
+        log.warning("%s: %d frame(s) skipped (%s)", scan.scan_id, count, reason)
+    return out, skipped
+
+
+def format_matches(query: QueryCloud, matches: list) -> str:
+    """A table of one query's matches: rank, distance, key, scan, frame, centroid (and, when the
+    query's own position is known, the metres between the two places if they share a scan)."""
+    where = ""
+    if query.centroid_world is not None:
+        where = ", centroid " + " ".join(f"{v:.2f}" for v in query.centroid_world)
+    show_m = query.centroid_world is not None
+    rows = [["rank", "distance", "key", "scan", "frame", "centroid_world"]]
+    rows[0] += ["place_m"] if show_m else []
+    for m in matches:
+        meta = m.metadata
+        c = meta.get("centroid_world")
+        row = [
+            str(m.rank),
+            f"{m.distance:.4f}",
+            str(meta.get("key", m.index)),
+            str(meta.get("scan", "-")),
+            str(meta.get("frame", "-")),
+            " ".join(f"{v:6.2f}" for v in c) if c is not None else "-",
+        ]
+        if show_m:
+            same = c is not None and meta.get("scan") == query.scan
+            row.append(
+                f"{np.linalg.norm(np.asarray(c) - query.centroid_world):.2f}" if same else "-"
+            )
+        rows.append(row)
+    widths = [max(len(r[j]) for r in rows) for j in range(len(rows[0]))]
+    right = {0, 1, 4, 6}  # numbers are right-aligned
+    lines = [f"query {query.key} ({len(query.cloud.xyz)} points{where})"]
+    for r in rows:
+        cells = [
+            v.rjust(w) if j in right else v.ljust(w)
+            for j, (v, w) in enumerate(zip(r, widths, strict=True))
+        ]
+        lines.append("  ".join(cells).rstrip())
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from cgisnet.retrieval.cli_extract import add_method_arguments
+
+    parser.add_argument("--database", type=Path, required=True, help="place database folder")
+    add_method_arguments(parser)
+    what = parser.add_mutually_exclusive_group(required=True)
+    what.add_argument("--cloud", type=Path, nargs="+", help="cloud PLY file(s) to look up")
+    what.add_argument("--scan", type=Path, help="a scan folder (ScanNet layout) to take frames of")
+    parser.add_argument("--frames", type=parse_frames, help="START:STOP[:STEP] of --scan")
+    parser.add_argument("--crop", choices=("official", "visible"), default="official")
+    parser.add_argument(
+        "--build-config", type=Path, help="crop settings from a build's config.json"
+    )
+    parser.add_argument("-k", type=int, default=5, help="places per query (default 5)")
+
+
+def _crop_config(args: argparse.Namespace) -> BuildConfig:
+    if args.build_config is None:
+        return BuildConfig(crop=args.crop)
+    from cgisnet.build.artifacts import read_json
+
+    return BuildConfig.from_dict(read_json(args.build_config)["config"])
+
+
+def run(args: argparse.Namespace) -> int:
+    from cgisnet.build.ply import read_cloud_ply
+    from cgisnet.retrieval.recognizer import PlaceRecognizer
+
+    if args.scan is not None and args.frames is None:
+        print("cgisnet query: error: --scan needs --frames START:STOP[:STEP]", file=sys.stderr)
+        return 2
+    try:
+        recognizer = PlaceRecognizer.from_paths(args.method, args.database, args.device)
+        if args.cloud is not None:
+            queries = [QueryCloud(str(p), read_cloud_ply(p)) for p in args.cloud]
+        else:
+            queries, _ = scan_frame_clouds(args.scan, args.frames, _crop_config(args))
+            if not queries:
+                raise ValueError(f"{args.scan}: no usable frame in the range")
+        tables = []
+        for start in range(0, len(queries), args.batch_size):
+            batch = queries[start : start + args.batch_size]
+            found = recognizer.query([q.cloud for q in batch], args.k, [q.key for q in batch])
+            tables += [format_matches(q, m) for q, m in zip(batch, found, strict=True)]
+    except (FormatError, FileNotFoundError, KeyError, RuntimeError, ValueError) as exc:
+        print(f"cgisnet query: error: {exc}", file=sys.stderr)
+        return 1
+    print("\n\n".join(tables))
+    return 0
