@@ -58,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(levelname)s %(name)s: %(message)s",
     )
+    logging.getLogger("faiss.loader").setLevel(logging.WARNING)  # "Loading faiss with AVX2…"
     return int(importlib.import_module(args._module).run(args) or 0)
 
 

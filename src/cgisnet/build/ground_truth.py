@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from cgisnet.build.tuples import ScanKeyframes, pairwise_distances
+from cgisnet.retrieval import protocol
 
 
 def keyframe_id(scan: str, frame: int) -> str:
@@ -19,13 +20,9 @@ def keyframe_id(scan: str, frame: int) -> str:
 
 
 def greedy_database(centroids_world: np.ndarray, database_m: float) -> list[int]:
-    """Indices (keyframe order) of the database entries of one scan."""
+    """Indices (keyframe order) of the database entries of one scan (the protocol's greedy rule)."""
     c = np.asarray(centroids_world, np.float64).reshape(-1, 3)
-    chosen: list[int] = []
-    for k in range(len(c)):  # sequential by definition: each decision depends on earlier ones
-        if not chosen or pairwise_distances(c[k], c[chosen]).min() >= database_m:
-            chosen.append(k)
-    return chosen
+    return protocol.greedy_database(["scan"] * len(c), c, database_m).tolist()
 
 
 def ground_truth_document(

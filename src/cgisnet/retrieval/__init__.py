@@ -3,6 +3,7 @@
 - `database.PlaceDatabase` — build / add / search / save / load (the only faiss user).
 - `protocol` — greedy 3 m database, true matches, Recall@K, `evaluate_retrieval` (pure numpy).
 - `evaluate.evaluate_descriptors` — descriptors of a split → the results document.
+- `extract` / `recognizer` — descriptors of a split; `PlaceRecognizer` (describe + query a database).
 - `results` — the `results.json` layout, writer and validating reader.
 
 Names are imported lazily, so reading results (e.g. for a report) does not load faiss.
@@ -23,6 +24,9 @@ _EXPORTS = {
     "recall_at_k": "cgisnet.retrieval.protocol",
     "evaluate_retrieval": "cgisnet.retrieval.protocol",
     "exact_search": "cgisnet.retrieval.protocol",
+    "PlaceRecognizer": "cgisnet.retrieval.recognizer",
+    "Match": "cgisnet.retrieval.recognizer",
+    "extract_descriptors": "cgisnet.retrieval.extract",
     "make_results": "cgisnet.retrieval.results",
     "write_results": "cgisnet.retrieval.results",
     "read_results": "cgisnet.retrieval.results",
