@@ -20,6 +20,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "cgisnet.train.cli_segmentation",
         "stage 1: train the KPConv encoder-decoder for semantic segmentation",
     ),
+    "train-place": (
+        "cgisnet.train.cli_place",
+        "stage 2: train the CGiS-Net place head on the frozen encoder",
+    ),
     "extract": ("cgisnet.retrieval.cli_extract", "descriptors of a split's keyframes"),
     "evaluate": ("cgisnet.retrieval.cli_evaluate", "the paper's protocol -> results.json"),
     "query": ("cgisnet.retrieval.cli_query", "top-k places of a cloud from a saved database"),

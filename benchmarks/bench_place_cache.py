@@ -1,0 +1,130 @@
+"""Benchmark stage 2 with and without the encoder feature cache, on the same data in one run.
+
+    .venv/bin/python benchmarks/bench_place_cache.py --dataset /tmp/s2demo/scannetpr \\
+        --stage1 RUN1/best.pt [--preset demo] [--paper-tuples 6] [--threads 1] [--out DIR]
+
+1. The chosen preset with the given stage-1 checkpoint: build the cache of every train + val
+   keyframe (timed, disk size per keyframe), then one training epoch from the same untrained head
+   with the cache and without it (same tuples, same optimiser settings), their mean losses, and
+   the largest descriptor difference between the cached and the uncached path after training.
+2. With `--paper-tuples N`: the paper-width encoder (untrained, neighbour limits 35/42/298/277/86,
+   9,000-point cap, K = 64, width 1024) on the first N tuples of an epoch, both ways; the cache is
+   built for those tuples' keyframes only. The heavy encoder is where the cache pays most.
+
+The machine is shared: the load average is printed with the numbers. Results go to
+`--out/bench_place_cache.json` as well as the log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+from cgisnet.models import KPFCNN, preset
+from cgisnet.models.checkpoint import kpconv_config_to_dict
+from cgisnet.train.common import save_checkpoint
+from cgisnet.train.feature_cache import FeatureCache, build_feature_cache
+from cgisnet.train.place import train_epoch
+from cgisnet.train.place_data import (
+    build_network,
+    descriptors_cached,
+    descriptors_uncached,
+    open_place_data,
+    step_keys,
+)
+from cgisnet.train.presets_place import place_preset
+
+log = logging.getLogger("bench_place_cache")
+PAPER_LIMITS = (35, 42, 298, 277, 86)
+
+
+def one_epoch_both_ways(cfg, stage1, dataset, work: Path, keys: list[str] | None) -> dict:
+    """Cache build + one epoch cached + one epoch uncached, from the same untrained head."""
+    device = torch.device("cpu")
+    data = open_place_data(dataset, cfg)
+    net = build_network(cfg, stage1, data)
+    keys = data.cache_keys if keys is None else keys
+    items = [(k, data.paths[k]) for k in keys]
+    start = time.perf_counter()
+    folder = build_feature_cache(
+        work / "cache", net, items, cfg.head_levels, data.dataset_id, cfg.cache_dtype,
+        cfg.cache_chunk_keyframes, cfg.batch_clouds, cfg.num_workers, progress=False,
+    )  # fmt: skip
+    cache_s = time.perf_counter() - start
+    cache = FeatureCache(folder, net.kpconv_cfg.num_levels)
+    untrained = {k: v.clone() for k, v in net.head.state_dict().items()}
+    out = {"preset": cfg.name, "keyframes_cached": len(cache), "cache_build_s": cache_s}
+    out["cache_mb_per_keyframe"] = cache.disk_bytes() / len(cache) / 2**20
+    out["cache_dtype"] = cfg.cache_dtype
+    for mode, source in (("cached", cache), ("uncached", None)):
+        net.head.load_state_dict(untrained)
+        opt = torch.optim.Adam(net.head.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        stats = train_epoch(net, net.head, data, source, cfg, 1, opt, device, progress=False)
+        out[mode] = stats
+        log.info("%s %s: %s", cfg.name, mode, json.dumps(stats))
+    out["speedup"] = out["uncached"]["epoch_s"] / out["cached"]["epoch_s"]
+    probe = keys[: min(len(keys), 48)]
+    x_cached = descriptors_cached(net, cache, probe, 8, device)
+    x_plain = descriptors_uncached(net, data.paths, probe, cfg.batch_clouds)
+    out["max_abs_descriptor_diff_after_training"] = float(np.abs(x_cached - x_plain).max())
+    out["loss_diff"] = abs(out["cached"]["loss"] - out["uncached"]["loss"])
+    return out
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--dataset", required=True)
+    p.add_argument("--stage1", required=True, help="stage-1 checkpoint for --preset")
+    p.add_argument("--preset", default="demo")
+    p.add_argument("--paper-tuples", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    p.add_argument("--out", type=Path, default=Path("bench_place_cache"))
+    args = p.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    torch.set_num_threads(args.threads)
+    args.out.mkdir(parents=True, exist_ok=True)
+    results = {"threads": args.threads, "load_average_start": os.getloadavg()}
+    results["demo"] = one_epoch_both_ways(
+        place_preset(args.preset), args.stage1, args.dataset, args.out / args.preset, None
+    )
+    if args.paper_tuples:
+        kcfg = preset("paper", neighbor_limits=PAPER_LIMITS)
+        ckpt = save_checkpoint(
+            args.out / "paper_untrained_stage1.pt",
+            {"model": KPFCNN(kcfg).state_dict(), "kpconv_config": kpconv_config_to_dict(kcfg)},
+        )
+        cfg = replace(
+            place_preset("default"), max_tuples_per_epoch=args.paper_tuples, batch_clouds=4
+        )
+        data = open_place_data(args.dataset, cfg)
+        tuples = data.sampler.epoch_tuples(1, args.paper_tuples)
+        needed = list(dict.fromkeys(k for t in tuples for k in step_keys(data.sampler, [t])))
+        results["paper"] = one_epoch_both_ways(cfg, ckpt, args.dataset, args.out / "paper", needed)
+    results["load_average_end"] = os.getloadavg()
+    (args.out / "bench_place_cache.json").write_text(json.dumps(results, indent=2))
+    for name in ("demo", "paper"):
+        if name in results:
+            r = results[name]
+            log.info(
+                "%s: epoch %.1f s uncached vs %.1f s cached = %.1fx; cache %.3f MB/keyframe "
+                "(%s), built in %.1f s; max |Δ descriptor| %.2e, |Δ loss| %.2e",
+                r["preset"], r["uncached"]["epoch_s"], r["cached"]["epoch_s"], r["speedup"],
+                r["cache_mb_per_keyframe"], r["cache_dtype"], r["cache_build_s"],
+                r["max_abs_descriptor_diff_after_training"], r["loss_diff"],
+            )  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

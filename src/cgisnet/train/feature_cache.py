@@ -1,0 +1,315 @@
+"""On-disk cache of the frozen encoder's level taps, one entry per keyframe (SPEC Part 3 item 7).
+
+The stage-2 encoder is frozen and in eval mode and its input is deterministic (`prepare_cloud`: no
+random grid rotation, a point cap seeded per key), so its taps are a fixed function of the keyframe.
+They are computed once and an epoch then costs only the head.
+
+Layout (`<root>/<fingerprint>/`):
+
+    chunk_00000.json           keys of the chunk and, per key and level, offset and row count
+    chunk_00000_level2.npy     rows of level 2 of every key of the chunk, concatenated (memory-mapped)
+    ...
+    index.json                 written last: format, fingerprint, levels, dtype, every chunk
+
+`fingerprint` hashes every encoder tensor, the KPConv and input configs, the cached levels, the
+dtype and the dataset's identity (the manifest's bytes), so a cache made with another stage-1
+checkpoint, transform or build is never read. Every file is written atomically (temp file in the
+same folder, then `os.replace`); a chunk counts as done only once its JSON exists, so a killed
+build resumes chunk by chunk. float16 halves the disk; the descriptor error it causes is measured
+by the tests (stated in `FP16_DESCRIPTOR_TOLERANCE`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+from tqdm import tqdm
+
+from cgisnet.build.ply import read_cloud_ply
+from cgisnet.data.batch import KPConvCollate
+from cgisnet.errors import FormatError
+from cgisnet.models.cgisnet import CGiSNet, PlaceInputConfig, prepare_cloud
+from cgisnet.models.checkpoint import kpconv_config_to_dict
+
+log = logging.getLogger(__name__)
+
+CACHE_FORMAT = "cgisnet.feature_cache/1"
+CACHE_DTYPES = ("float16", "float32")
+FP16_MAX = float(np.finfo(np.float16).max)
+FP16_DESCRIPTOR_TOLERANCE = 5e-3
+"""Max |Δ| per descriptor component between float16-cached and uncached descriptors that the
+tests allow (measured ≈ 1e-3 on the synthetic world); float32 caches agree to ≈ 1e-6."""
+
+
+def _atomic_path(path: Path):
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def _write_json(path: Path, doc: dict) -> None:
+    tmp = _atomic_path(path)
+    try:
+        tmp.write_text(json.dumps(doc, sort_keys=True))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _write_npy(path: Path, array: np.ndarray) -> None:
+    tmp = _atomic_path(path)
+    try:
+        with open(tmp, "wb") as f:
+            np.save(f, array)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def cache_fingerprint(net: CGiSNet, levels: Sequence[int], dtype: str, dataset_id: str) -> str:
+    """20 hex digits identifying what the cache holds (see the module docstring)."""
+    h = hashlib.sha256()
+    meta = {
+        "format": CACHE_FORMAT,
+        "kpconv_config": kpconv_config_to_dict(net.kpconv_cfg),
+        "input_config": net.input_cfg.to_dict(),
+        "levels": [int(v) for v in levels],
+        "dtype": dtype,
+        "dataset": dataset_id,
+    }
+    h.update(json.dumps(meta, sort_keys=True).encode())
+    for name, tensor in sorted(net.encoder.state_dict().items()):
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:20]
+
+
+class _CloudInputs(Dataset):
+    """(xyz, features) of keyframe PLYs, prepared as the network sees them (in loader workers)."""
+
+    def __init__(self, items: Sequence[tuple[str, Path]], cfg: PlaceInputConfig) -> None:
+        self.items, self.cfg = list(items), cfg
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i: int):
+        key, path = self.items[i]
+        return prepare_cloud(read_cloud_ply(path), self.cfg, key)
+
+
+def _chunk_batches(chunks: list[list[int]], batch_clouds: int) -> list[list[int]]:
+    """Loader batches that never straddle two chunks."""
+    return [c[s : s + batch_clouds] for c in chunks for s in range(0, len(c), batch_clouds)]
+
+
+def build_feature_cache(
+    root: str | Path,
+    net: CGiSNet,
+    items: Sequence[tuple[str, Path]],
+    levels: Sequence[int],
+    dataset_id: str,
+    dtype: str = "float16",
+    chunk_keyframes: int = 256,
+    batch_clouds: int = 8,
+    num_workers: int = 0,
+    rank: int = 0,
+    world_size: int = 1,
+    progress: bool = True,
+) -> Path:
+    """Compute (the missing chunks of) the cache of `items` = [(key, cloud path)]; its folder.
+
+    Under DDP every rank computes the chunks `i % world_size == rank`; call `write_cache_index`
+    on one rank after a barrier. With one process the index is written here.
+    """
+    if dtype not in CACHE_DTYPES:
+        raise ValueError(f"cache dtype must be one of {CACHE_DTYPES}, got {dtype!r}")
+    levels = sorted({int(v) for v in levels})
+    folder = Path(root) / cache_fingerprint(net, levels, dtype, dataset_id)
+    folder.mkdir(parents=True, exist_ok=True)
+    keys = [k for k, _ in items]
+    if len(set(keys)) != len(keys):
+        raise ValueError("feature cache: duplicate keyframe keys")
+    chunks = [
+        list(range(s, min(s + chunk_keyframes, len(items))))
+        for s in range(0, len(items), chunk_keyframes)
+    ]
+    todo = [
+        c
+        for c in range(len(chunks))
+        if c % world_size == rank and not _chunk_done(folder, c, [keys[i] for i in chunks[c]])
+    ]
+    if todo:
+        _compute_chunks(
+            folder, net, items, chunks, todo, levels, dtype, batch_clouds, num_workers, progress
+        )
+    if world_size == 1:
+        write_cache_index(folder, keys, chunk_keyframes, levels, dtype, net)
+    return folder
+
+
+def _chunk_done(folder: Path, chunk: int, keys: list[str]) -> bool:
+    path = folder / f"chunk_{chunk:05d}.json"
+    try:
+        return json.loads(path.read_text()).get("keys") == keys
+    except (OSError, ValueError):
+        return False
+
+
+def _compute_chunks(
+    folder, net, items, chunks, todo, levels, dtype, batch_clouds, num_workers, progress
+):
+    device = next(net.head.parameters()).device
+    loader = DataLoader(
+        _CloudInputs(items, net.input_cfg),
+        batch_sampler=_chunk_batches([chunks[c] for c in todo], batch_clouds),
+        collate_fn=KPConvCollate(net.kpconv_cfg.pyramid(random_grid_rotation=False)),
+        num_workers=num_workers,
+    )
+    pending = {
+        c: {"rows": {lvl: [] for lvl in levels}, "lengths": [], "left": len(chunks[c])}
+        for c in todo
+    }
+    owner = {i: c for c in todo for i in chunks[c]}
+    batches = iter(_chunk_batches([chunks[c] for c in todo], batch_clouds))
+    total = sum(len(chunks[c]) for c in todo)
+    net.eval()
+    with (
+        torch.no_grad(),
+        tqdm(total=total, unit="cloud", desc="encoder cache", disable=not progress) as bar,
+    ):
+        for batch in loader:
+            index = next(batches)
+            taps = net.encode(batch.to(device))
+            c = owner[index[0]]
+            entry = pending[c]
+            lengths = np.stack([batch.lengths[lvl].numpy() for lvl in levels], axis=1)
+            entry["lengths"].extend(lengths.tolist())
+            for lvl in levels:
+                rows = taps[lvl].float().cpu().numpy()
+                if dtype == "float16" and rows.size and np.abs(rows).max() > FP16_MAX:
+                    raise ValueError(
+                        f"level {lvl} features reach {np.abs(rows).max():.3g}, beyond float16; "
+                        "use cache_dtype='float32'"
+                    )
+                entry["rows"][lvl].append(rows.astype(dtype))
+            entry["left"] -= len(index)
+            bar.update(len(index))
+            if entry["left"] == 0:
+                _write_chunk(folder, c, [items[i][0] for i in chunks[c]], levels, entry, net)
+                del pending[c]
+
+
+def _write_chunk(folder: Path, chunk: int, keys: list[str], levels, entry, net: CGiSNet) -> None:
+    lengths = np.asarray(entry["lengths"], np.int64).reshape(len(keys), len(levels))
+    for j, lvl in enumerate(levels):
+        rows = np.concatenate(entry["rows"][lvl]) if entry["rows"][lvl] else np.zeros((0, 0))
+        if len(rows) != lengths[:, j].sum():
+            raise RuntimeError(
+                f"chunk {chunk}: level {lvl} has {len(rows)} rows, expected {lengths[:, j].sum()}"
+            )
+        _write_npy(folder / f"chunk_{chunk:05d}_level{lvl}.npy", rows)
+    _write_json(
+        folder / f"chunk_{chunk:05d}.json",
+        {"keys": keys, "levels": list(levels), "lengths": lengths.tolist()},
+    )
+
+
+def write_cache_index(
+    folder: Path, keys: list[str], chunk_keyframes: int, levels, dtype: str, net: CGiSNet
+) -> Path:
+    """Check every chunk is there and write `index.json` (the cache's 'complete' mark)."""
+    chunks = []
+    for c, start in enumerate(range(0, len(keys), chunk_keyframes)):
+        expected = keys[start : start + chunk_keyframes]
+        if not _chunk_done(folder, c, expected):
+            raise RuntimeError(f"{folder}: chunk {c} is missing or stale")
+        chunks.append(f"chunk_{c:05d}")
+    doc = {
+        "format": CACHE_FORMAT,
+        "fingerprint": folder.name,
+        "levels": list(levels),
+        "level_dims": [int(net.encoder.level_dims[lvl]) for lvl in levels],
+        "dtype": dtype,
+        "chunks": chunks,
+        "num_keyframes": len(keys),
+        "kpconv_config": kpconv_config_to_dict(net.kpconv_cfg),
+        "input_config": net.input_cfg.to_dict(),
+    }
+    _write_json(folder / "index.json", doc)
+    return folder / "index.json"
+
+
+class FeatureCache:
+    """Read side: `taps(keys)` gives the level features and lengths the place head takes."""
+
+    def __init__(self, folder: str | Path, num_levels: int) -> None:
+        self.folder = Path(folder)
+        path = self.folder / "index.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no such file (the cache is incomplete)")
+        doc = json.loads(path.read_text())
+        if doc.get("format") != CACHE_FORMAT or doc.get("fingerprint") != self.folder.name:
+            raise FormatError(path, "format/fingerprint", f"{CACHE_FORMAT} of {self.folder.name}")
+        self.levels: list[int] = [int(v) for v in doc["levels"]]
+        self.dtype = str(doc["dtype"])
+        self.num_levels = num_levels
+        self._arrays: dict[tuple[str, int], np.ndarray] = {}
+        self._where: dict[str, tuple[str, np.ndarray, np.ndarray]] = {}
+        for name in doc["chunks"]:
+            meta = json.loads((self.folder / f"{name}.json").read_text())
+            lengths = np.asarray(meta["lengths"], np.int64).reshape(
+                len(meta["keys"]), len(self.levels)
+            )
+            offsets = np.cumsum(lengths, axis=0) - lengths
+            for k, key in enumerate(meta["keys"]):
+                self._where[key] = (name, offsets[k], lengths[k])
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._where
+
+    def __len__(self) -> int:
+        return len(self._where)
+
+    def _array(self, chunk: str, level: int) -> np.ndarray:
+        if (chunk, level) not in self._arrays:
+            self._arrays[chunk, level] = np.load(
+                self.folder / f"{chunk}_level{level}.npy", mmap_mode="r"
+            )
+        return self._arrays[chunk, level]
+
+    def taps(
+        self, keys: Sequence[str], device: torch.device | str = "cpu"
+    ) -> tuple[list[torch.Tensor | None], list[torch.Tensor | None]]:
+        """Per level (None where not cached): float32 rows of `keys` stacked, and (B,) lengths."""
+        missing = [k for k in keys if k not in self._where]
+        if missing:
+            raise KeyError(
+                f"feature cache {self.folder}: {len(missing)} keys missing, e.g. {missing[:3]}"
+            )
+        feats: list[torch.Tensor | None] = [None] * self.num_levels
+        lens: list[torch.Tensor | None] = [None] * self.num_levels
+        for j, lvl in enumerate(self.levels):
+            parts, counts = [], []
+            for key in keys:
+                chunk, off, n = self._where[key]
+                parts.append(self._array(chunk, lvl)[off[j] : off[j] + n[j]])
+                counts.append(int(n[j]))
+            feats[lvl] = torch.from_numpy(np.concatenate(parts).astype(np.float32)).to(device)
+            lens[lvl] = torch.tensor(counts, dtype=torch.int64, device=device)
+        return feats, lens
+
+    def disk_bytes(self) -> int:
+        """Bytes of the cache's files."""
+        return sum(p.stat().st_size for p in self.folder.iterdir() if p.is_file())

@@ -1,0 +1,260 @@
+"""Stage 2 on a tiny synthetic build: frozen encoder, cache = no cache, exact resume, checkpoints."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from cgisnet.build import BuildConfig, run_build
+from cgisnet.models import KPFCNN, preset
+from cgisnet.models.cgisnet import load_place_describer
+from cgisnet.models.checkpoint import kpconv_config_to_dict
+from cgisnet.train.common import load_checkpoint, save_checkpoint
+from cgisnet.train.feature_cache import (
+    FP16_DESCRIPTOR_TOLERANCE,
+    FeatureCache,
+    build_feature_cache,
+)
+from cgisnet.train.place import _tuple_loss, train_place
+from cgisnet.train.place_data import (
+    build_network,
+    descriptors_cached,
+    descriptors_uncached,
+    open_place_data,
+)
+from cgisnet.train.presets_place import PLACE_PRESETS, place_preset
+
+# Rescans of every scene in train and val, so the train split has 3 scenes (n* needs 3).
+SPLIT_OF = {
+    "scene0000_00": "train",
+    "scene0001_00": "train",
+    "scene0000_01": "val",
+    "scene0001_01": "val",
+}
+TINY = replace(
+    place_preset("demo"),
+    name="tiny",
+    max_points=600,
+    num_clusters=8,
+    tuples_per_step=2,
+    max_tuples_per_epoch=4,
+    epochs=1,
+    batch_clouds=4,
+    cache_chunk_keyframes=16,
+)
+CACHED = replace(TINY, epochs=2, cache_dtype="float32")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One intra-op thread (2 threads on a shared 2-core machine mostly wait on each other)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def build(tiny_world, tmp_path_factory):
+    out = tmp_path_factory.mktemp("place_build")
+    run_build(tiny_world, out, BuildConfig(frame_step=10), split_of=SPLIT_OF, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def stage1(tmp_path_factory):
+    cfg = preset("small", neighbor_limits=(16, 16, 16, 16, 16))
+    path = tmp_path_factory.mktemp("stage1") / "best.pt"
+    return save_checkpoint(
+        path, {"model": KPFCNN(cfg).state_dict(), "kpconv_config": kpconv_config_to_dict(cfg)}
+    )
+
+
+@pytest.fixture(scope="module")
+def cached_run(build, stage1, tmp_path_factory):
+    """Two epochs with a float32 cache: (summary, run folder)."""
+    run = tmp_path_factory.mktemp("cached_run")
+    return train_place(build, run, CACHED, stage1, device="cpu", progress=False), run
+
+
+def metrics(run) -> list[dict]:
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_encoder_bit_identical_and_same_loss_without_cache(build, stage1, cached_run, tmp_path):
+    summary = train_place(
+        build,
+        tmp_path / "run",
+        replace(CACHED, epochs=1, use_cache=False),
+        stage1,
+        device="cpu",
+        progress=False,
+    )
+    assert summary["untrained_val_recall_at_1"] is not None and summary["cache"] is None
+    before = load_checkpoint(stage1)["model"]
+    after = load_checkpoint(tmp_path / "run" / "last.pt")
+    encoder = after["encoder"]
+    assert encoder and len(encoder) == sum(k.startswith("encoder.") for k in before)
+    for name, tensor in encoder.items():  # weights, kernel points and BatchNorm buffers
+        assert torch.equal(tensor, before[f"encoder.{name}"]), name
+    assert after["epoch"] == 1
+    records = metrics(tmp_path / "run")
+    assert [r["epoch"] for r in records] == [0, 1] and records[1]["tuples"] == 4
+    assert (tmp_path / "run" / "curves.png").is_file()
+    # the cached run drew the same tuples from the same head: same untrained recall, same loss
+    cached = metrics(cached_run[1])
+    assert records[0]["val_recall_at_1"] == cached[0]["val_recall_at_1"]
+    assert records[1]["loss"] == pytest.approx(cached[1]["loss"], abs=1e-5)
+    untrained = build_network(CACHED, stage1, open_place_data(build, CACHED)).head.state_dict()
+    assert not all(torch.equal(untrained[k], after["head"][k]) for k in untrained)
+
+
+def test_cached_equals_uncached(build, stage1, tmp_path):
+    data = open_place_data(build, TINY)
+    net = build_network(TINY, stage1, data)
+    keys = data.cache_keys
+    items = [(k, data.paths[k]) for k in keys]
+    reference = descriptors_uncached(net, data.paths, keys, 4)
+    np.testing.assert_allclose(np.linalg.norm(reference, axis=1), 1.0, atol=1e-5)
+    tuples = data.sampler.epoch_tuples(0, limit=6)
+    members = [[data.sampler.keys[i] for i in t.members()] for t in tuples]
+    row = {k: i for i, k in enumerate(keys)}
+    rows = torch.tensor([[row[k] for k in m] for m in members])
+    loss_ref = _tuple_loss(torch.from_numpy(reference), rows, TINY)
+    for dtype, tol in (("float32", 2e-5), ("float16", FP16_DESCRIPTOR_TOLERANCE)):
+        folder = build_feature_cache(
+            tmp_path, net, items, TINY.head_levels, data.dataset_id, dtype, 16, 4, progress=False
+        )
+        cache = FeatureCache(folder, net.kpconv_cfg.num_levels)
+        assert len(cache) == len(keys)
+        got = descriptors_cached(net, cache, keys, 8, "cpu")
+        err = float(np.abs(got - reference).max())
+        assert err <= tol, (dtype, err)
+        loss = _tuple_loss(torch.from_numpy(got), rows, TINY)
+        torch.testing.assert_close(loss, loss_ref, atol=4 * tol, rtol=0)
+        print(
+            f"{dtype}: max |Δ descriptor| = {err:.2e}, {cache.disk_bytes() / len(cache) / 1024:.1f} KiB/keyframe"
+        )
+
+
+def test_cache_fingerprint_and_chunk_resume(build, stage1, tmp_path):
+    data = open_place_data(build, TINY)
+    net = build_network(TINY, stage1, data)
+    items = [(k, data.paths[k]) for k in data.cache_keys]
+    folder = build_feature_cache(
+        tmp_path, net, items, (2, 3, 4), data.dataset_id, "float16", 16, 4, progress=False
+    )
+    chunk0, chunk1 = folder / "chunk_00000_level3.npy", folder / "chunk_00001.json"
+    stamp = chunk0.stat().st_mtime_ns
+    os.remove(chunk1)
+    (folder / "index.json").unlink()
+    with pytest.raises(FileNotFoundError):
+        FeatureCache(folder, 5)
+    assert (
+        build_feature_cache(
+            tmp_path, net, items, (2, 3, 4), data.dataset_id, "float16", 16, 4, progress=False
+        )
+        == folder
+    )
+    assert chunk0.stat().st_mtime_ns == stamp and chunk1.is_file()  # only the lost chunk redone
+    levels, lengths = FeatureCache(folder, 5).taps(data.cache_keys[:3])
+    assert levels[0] is None and levels[2].shape[1] == net.encoder.level_dims[2]
+    assert int(lengths[4].sum()) == levels[4].shape[0]
+    # another encoder, transform or dataset gets another folder: a stale cache is never read
+    other = build_network(replace(TINY, max_points=500), stage1, data)
+    with torch.no_grad():
+        next(iter(net.encoder.parameters())).add_(1.0)
+    assert len({
+        folder.name,
+        build_feature_cache(tmp_path, net, items[:2], (2, 3, 4), data.dataset_id, "float16", 16, 4, progress=False).name,
+        build_feature_cache(tmp_path, other, items[:2], (2, 3, 4), data.dataset_id, "float16", 16, 4, progress=False).name,
+        build_feature_cache(tmp_path, other, items[:2], (2, 3, 4), "another", "float16", 16, 4, progress=False).name,
+    }) == 4  # fmt: skip
+
+
+def test_exact_resume_and_standalone_checkpoint(build, stage1, cached_run, tmp_path):
+    full, full_dir = cached_run
+    train_place(
+        build, tmp_path / "part", replace(CACHED, epochs=1), stage1, device="cpu", progress=False
+    )
+    resumed = train_place(build, tmp_path / "part", CACHED, stage1, device="cpu", progress=False)
+    a = load_checkpoint(full_dir / "last.pt")
+    b = load_checkpoint(tmp_path / "part" / "last.pt")
+    for k in a["head"]:
+        assert torch.equal(a["head"][k], b["head"][k]), k
+    assert a["optimizer"]["state"][0]["step"] == b["optimizer"]["state"][0]["step"]
+    assert full["best_val_recall_at_1"] == resumed["best_val_recall_at_1"]
+    assert [r["loss"] for r in metrics(full_dir)[1:]] == [
+        r["loss"] for r in metrics(tmp_path / "part")[1:]
+    ]
+    assert [r["epoch"] for r in metrics(tmp_path / "part")] == [0, 1, 2]
+    with pytest.raises(ValueError, match="another config"):
+        train_place(
+            build, tmp_path / "part", replace(CACHED, lr=0.5), stage1, device="cpu", progress=False
+        )
+    # best.pt rebuilds the network alone (no stage-1 file needed)
+    best = load_checkpoint(full_dir / "best.pt")
+    describer = load_place_describer(full_dir / "best.pt", device="cpu")
+    assert describer.name == "tiny" and describer.dim == 256
+    assert (
+        best["best_epoch"] == full["best_epoch"]
+        and best["kpconv_config"]["neighbor_limits"] == [16] * 5
+    )
+
+
+def test_no_semantics_trains_the_encoder(build, tmp_path):
+    cfg = replace(
+        PLACE_PRESETS["demo_no_semantics"],
+        max_points=400,
+        num_clusters=8,
+        max_tuples_per_epoch=2,
+        tuples_per_step=2,
+        epochs=1,
+        batch_clouds=4,
+    )
+    train_place(build, tmp_path / "ns", cfg, None, device="cpu", progress=False)
+    state = load_checkpoint(tmp_path / "ns" / "last.pt")
+    fresh = KPFCNN(preset("small")).encoder.state_dict()
+    changed = [
+        k
+        for k, v in state["encoder"].items()
+        if "kernel_points" not in k and not torch.equal(v, fresh[k])
+    ]
+    assert changed and state["train_encoder"]
+    assert state["kpconv_config"]["neighbor_limits"] is not None  # calibrated
+    assert load_place_describer(tmp_path / "ns" / "last.pt", device="cpu").train_encoder
+    with pytest.raises(ValueError, match="from scratch"):
+        train_place(build, tmp_path / "ns2", cfg, "stage1.pt", device="cpu", progress=False)
+    with pytest.raises(ValueError, match="stage-1 checkpoint"):
+        train_place(build, tmp_path / "ns3", TINY, None, device="cpu", progress=False)
+
+
+def test_presets_and_cli_help(capsys):
+    assert set(PLACE_PRESETS) >= {
+        "default",
+        "no_colour",
+        "no_geometry",
+        "no_semantics",
+        "fixed_density",
+        "demo",
+    }
+    assert PLACE_PRESETS["no_geometry"].head_levels == (2, 3, 4)
+    assert (
+        PLACE_PRESETS["fixed_density"].max_points == 4096
+        and not PLACE_PRESETS["fixed_density"].use_colour
+    )
+    assert (
+        not PLACE_PRESETS["no_semantics"].use_cache and PLACE_PRESETS["no_semantics"].train_encoder
+    )
+    d = PLACE_PRESETS["default"]
+    assert (d.lr, d.weight_decay, d.lr_decay, d.num_clusters, d.epochs) == (1e-4, 1e-3, 0.9, 64, 60)
+    from cgisnet.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["train-place", "--help"])
+    assert "--stage1" in capsys.readouterr().out
