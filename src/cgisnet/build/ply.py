@@ -119,5 +119,3 @@ def read_cloud_ply(path: str | Path) -> Cloud:
                     path, "comment centroid_camera", "three numbers", comment
                 ) from exc
     return Cloud(xyz=xyz, rgb=rgb, label=label, centroid_camera=centroid)
-
-
