@@ -42,3 +42,11 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     """Write `text` (UTF-8) to `path` atomically."""
     with atomic_open(path, "w") as f:
         f.write(text)
+
+
+def atomic_save_png(fig, path: str | Path, dpi: float | None = None) -> Path:
+    """Save a matplotlib figure as a PNG atomically (the caller closes a pyplot figure)."""
+    path = Path(path)
+    with atomic_open(path, "wb") as f:
+        fig.savefig(f, format="png", dpi="figure" if dpi is None else dpi)
+    return path

@@ -21,6 +21,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from PIL import Image
 
+from cgisnet.atomic import atomic_save_png
 from cgisnet.build.ply import read_cloud_ply
 
 log = logging.getLogger(__name__)
@@ -165,9 +166,4 @@ def top1_figure(
     if title:
         fig.suptitle(title, fontsize=11)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, format="png")
-    tmp.replace(path)
-    return path
+    return atomic_save_png(fig, path)

@@ -9,6 +9,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
+from cgisnet.atomic import atomic_save_png
 from cgisnet.report.table import PAPER_TABLE_I, dataset_label, paper_key
 
 
@@ -57,9 +58,4 @@ def plot_recall_at_k(results_list: Sequence[dict], path: str | Path, paper: bool
     ax.legend(fontsize=7, loc="lower right")
     ax.set_title("Recall@K")
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, format="png")
-    tmp.replace(path)
-    return path
+    return atomic_save_png(fig, path)

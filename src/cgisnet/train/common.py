@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from cgisnet.atomic import atomic_save_png
+
 log = logging.getLogger(__name__)
 
 CHECKPOINT_FORMAT = 1
@@ -147,13 +149,9 @@ def plot_curves(
         ax.set_xlabel("epoch")
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_png.with_name(f".{out_png.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    path = atomic_save_png(fig, out_png, dpi=110)
     plt.close(fig)
-    os.replace(tmp, out_png)
-    return out_png
+    return path
 
 
 @dataclass(frozen=True)

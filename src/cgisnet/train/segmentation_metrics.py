@@ -7,12 +7,12 @@ from the split has no IoU, it is reported as None).
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cgisnet.atomic import atomic_save_png
 from cgisnet.scannet.labels import BENCHMARK_CLASS_NAMES
 
 
@@ -108,10 +108,6 @@ def plot_confusion(conf: np.ndarray, out_png: str | Path, title: str = "") -> Pa
                     color="white" if v > 0.5 else "black")  # fmt: skip
     fig.colorbar(im, ax=ax, fraction=0.046)
     fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_png.with_name(f".{out_png.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    path = atomic_save_png(fig, out_png, dpi=110)
     plt.close(fig)
-    os.replace(tmp, out_png)
-    return out_png
+    return path
