@@ -7,6 +7,8 @@
    keyframe (timed, disk size per keyframe), then one training epoch from the same untrained head
    with the cache and without it (same tuples, same optimiser settings), their mean losses, and
    the largest descriptor difference between the cached and the uncached path after training.
+   Also the cost per cloud of each part of an uncached step (input + pyramid, encoder forward,
+   head forward + backward): a cached step pays only the last, which bounds the speed-up.
 2. With `--paper-tuples N`: the paper-width encoder (untrained, neighbour limits 35/42/298/277/86,
    9,000-point cap, K = 64, width 1024) on the first N tuples of an epoch, both ways; the cache is
    built for those tuples' keyframes only. The heavy encoder is where the cache pays most.
@@ -31,9 +33,10 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
+from cgisnet.build.ply import read_cloud_ply
 from cgisnet.models import KPFCNN, preset
 from cgisnet.models.checkpoint import kpconv_config_to_dict
-from cgisnet.train.common import save_checkpoint
+from cgisnet.train.common import resolve_device, save_checkpoint
 from cgisnet.train.feature_cache import FeatureCache, build_feature_cache
 from cgisnet.train.place import train_epoch
 from cgisnet.train.place_data import (
@@ -49,11 +52,12 @@ log = logging.getLogger("bench_place_cache")
 PAPER_LIMITS = (35, 42, 298, 277, 86)
 
 
-def one_epoch_both_ways(cfg, stage1, dataset, work: Path, keys: list[str] | None) -> dict:
+def one_epoch_both_ways(
+    cfg, stage1, dataset, work: Path, keys: list[str] | None, device: torch.device
+) -> dict:
     """Cache build + one epoch cached + one epoch uncached, from the same untrained head."""
-    device = torch.device("cpu")
     data = open_place_data(dataset, cfg)
-    net = build_network(cfg, stage1, data)
+    net = build_network(cfg, stage1, data).to(device)
     keys = data.cache_keys if keys is None else keys
     items = [(k, data.paths[k]) for k in keys]
     start = time.perf_counter()
@@ -71,15 +75,45 @@ def one_epoch_both_ways(cfg, stage1, dataset, work: Path, keys: list[str] | None
         net.head.load_state_dict(untrained)
         opt = torch.optim.Adam(net.head.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         stats = train_epoch(net, net.head, data, source, cfg, 1, opt, device, progress=False)
+        _sync(device)
         out[mode] = stats
         log.info("%s %s: %s", cfg.name, mode, json.dumps(stats))
     out["speedup"] = out["uncached"]["epoch_s"] / out["cached"]["epoch_s"]
+    out["per_cloud_s"] = cost_per_cloud(net, data, keys[:16], device)
     probe = keys[: min(len(keys), 48)]
     x_cached = descriptors_cached(net, cache, probe, 8, device)
     x_plain = descriptors_uncached(net, data.paths, probe, cfg.batch_clouds)
     out["max_abs_descriptor_diff_after_training"] = float(np.abs(x_cached - x_plain).max())
     out["loss_diff"] = abs(out["cached"]["loss"] - out["uncached"]["loss"])
     return out
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def cost_per_cloud(net, data, keys: list[str], device: torch.device) -> dict[str, float]:
+    """Seconds per cloud of each part of an uncached step: reading + preparing + pyramid,
+    encoder forward, head forward + backward (the only part a cached step pays)."""
+    start = time.perf_counter()
+    batch = net.collate([read_cloud_ply(data.paths[k]) for k in keys], keys).to(device)
+    _sync(device)
+    prepared = time.perf_counter()
+    with torch.no_grad():
+        taps = net.encode(batch)
+    _sync(device)
+    encoded = time.perf_counter()
+    net.head(taps, batch.lengths).sum().backward()
+    net.head.zero_grad(set_to_none=True)
+    _sync(device)
+    done = time.perf_counter()
+    n = len(keys)
+    return {
+        "input_and_pyramid": (prepared - start) / n,
+        "encoder_forward": (encoded - prepared) / n,
+        "head_forward_backward": (done - encoded) / n,
+    }
 
 
 def main() -> int:
@@ -90,13 +124,19 @@ def main() -> int:
     p.add_argument("--paper-tuples", type=int, default=0)
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     p.add_argument("--out", type=Path, default=Path("bench_place_cache"))
+    p.add_argument("--device", default="cpu", help="cpu or cuda[:i] (default cpu)")
     args = p.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     torch.set_num_threads(args.threads)
+    device = resolve_device(args.device)
     args.out.mkdir(parents=True, exist_ok=True)
-    results = {"threads": args.threads, "load_average_start": os.getloadavg()}
+    results = {
+        "threads": args.threads,
+        "device": str(device),
+        "load_average_start": os.getloadavg(),
+    }
     results["demo"] = one_epoch_both_ways(
-        place_preset(args.preset), args.stage1, args.dataset, args.out / args.preset, None
+        place_preset(args.preset), args.stage1, args.dataset, args.out / args.preset, None, device
     )
     if args.paper_tuples:
         kcfg = preset("paper", neighbor_limits=PAPER_LIMITS)
@@ -110,7 +150,9 @@ def main() -> int:
         data = open_place_data(args.dataset, cfg)
         tuples = data.sampler.epoch_tuples(1, args.paper_tuples)
         needed = list(dict.fromkeys(k for t in tuples for k in step_keys(data.sampler, [t])))
-        results["paper"] = one_epoch_both_ways(cfg, ckpt, args.dataset, args.out / "paper", needed)
+        results["paper"] = one_epoch_both_ways(
+            cfg, ckpt, args.dataset, args.out / "paper", needed, device
+        )
     results["load_average_end"] = os.getloadavg()
     (args.out / "bench_place_cache.json").write_text(json.dumps(results, indent=2))
     for name in ("demo", "paper"):
@@ -123,6 +165,7 @@ def main() -> int:
                 r["cache_mb_per_keyframe"], r["cache_dtype"], r["cache_build_s"],
                 r["max_abs_descriptor_diff_after_training"], r["loss_diff"],
             )  # fmt: skip
+            log.info("%s: seconds per cloud %s", r["preset"], json.dumps(r["per_cloud_s"]))
     return 0
 
 

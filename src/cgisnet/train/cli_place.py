@@ -62,5 +62,6 @@ def run(args: argparse.Namespace) -> int:
         resume=not args.no_resume,
         progress=not args.quiet,
     )
-    log.info("stage 2 done: %s", json.dumps(summary, sort_keys=True))
+    if summary.get("rank", 0) == 0:  # under torchrun only rank 0 tracks the best epoch
+        log.info("stage 2 done: %s", json.dumps(summary, sort_keys=True))
     return 0

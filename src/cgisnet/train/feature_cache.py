@@ -17,6 +17,13 @@ checkpoint, transform or build is never read. Every file is written atomically (
 same folder, then `os.replace`); a chunk counts as done only once its JSON exists, so a killed
 build resumes chunk by chunk. float16 halves the disk; the descriptor error it causes is measured
 by the tests (stated in `FP16_DESCRIPTOR_TOLERANCE`).
+
+What the cache saves is reading, preparing, the pyramid and the encoder; the head (projections and
+NetVLAD over every point, forward and backward) remains, so an epoch speeds up by at most
+(input + encoder + head) / head: on one CPU thread 3.0× with the small demo encoder and 1.7× at
+the paper's widths, where the head costs 0.63 s per cloud against 0.30 s for input + encoder
+(`benchmarks/bench_place_cache.py`). Disk: ~2.4 MB per keyframe at the paper's widths in
+float16 (levels 0–4, 9,000 points), 0.12 MB with the demo preset.
 """
 
 from __future__ import annotations
@@ -45,9 +52,10 @@ log = logging.getLogger(__name__)
 CACHE_FORMAT = "cgisnet.feature_cache/1"
 CACHE_DTYPES = ("float16", "float32")
 FP16_MAX = float(np.finfo(np.float16).max)
-FP16_DESCRIPTOR_TOLERANCE = 5e-3
-"""Max |Δ| per descriptor component between float16-cached and uncached descriptors that the
-tests allow (measured ≈ 1e-3 on the synthetic world); float32 caches agree to ≈ 1e-6."""
+FP16_DESCRIPTOR_TOLERANCE = 1e-4
+"""Stated bound on max |Δ| per descriptor component between a float16-cached and the uncached
+path (the tests hold it). Measured on the synthetic world: 5.8e-7 (small encoder from the stage-1
+demo, head after one epoch), 1.6e-7 (paper-width encoder), 4.5e-7 (tests); float32 caches: ≤ 1e-6."""
 
 
 def _atomic_path(path: Path):

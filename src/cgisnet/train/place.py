@@ -56,7 +56,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["PlaceTrainConfig", "train_place"]
 
-RESUMABLE_FIELDS = ("epochs", "num_workers", "val_every")
+RESUMABLE_FIELDS = ("epochs", "num_workers", "val_every", "cache_dir")
 """Config fields a resumed run may change."""
 
 
@@ -249,7 +249,7 @@ def train_place(
         if dist.is_main:
             metrics.path.unlink(missing_ok=True)
     epoch_times: list[float] = []
-    first = start_epoch + 1 if start_epoch > 0 or last_loaded else 0  # epoch 0 = untrained head
+    first = start_epoch + 1 if last_loaded else 0  # epoch 0 = the untrained head
     for epoch in range(first, cfg.epochs + 1):
         record: dict[str, Any] = {"epoch": epoch, "lr": optimiser.param_groups[0]["lr"]}
         if epoch > 0:
@@ -263,6 +263,8 @@ def train_place(
             r1 = record.get("val_recall_at_1")
             if r1 is not None and r1 > best:
                 best, best_epoch = r1, epoch
+            elif not data.val_keyframes:  # no val split: the last epoch is the one kept
+                best_epoch = epoch
             info = {
                 **extra,
                 "best_val_recall_at_1": best,
@@ -283,6 +285,7 @@ def train_place(
             torch.distributed.barrier()
     records = metrics.read()
     summary = {
+        "rank": dist.rank,
         "run": str(run_dir),
         "preset_name": cfg.name,
         "epochs": cfg.epochs,
