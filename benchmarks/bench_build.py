@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.build.config import BuildConfig
-from cgisnet.build.crop import crop_frame
-from cgisnet.build.pipeline import run_build
 from cgisnet.geometry import Intrinsics
+from cgisnet.scannetpr.config import BuildConfig
+from cgisnet.scannetpr.crop import crop_frame
+from cgisnet.scannetpr.pipeline import run_build
 
 REPO = Path(__file__).resolve().parents[1]
 DEPTH_CAMERA = Intrinsics(fx=577.6, fy=578.7, cx=318.9, cy=242.7, width=640, height=480)

@@ -33,10 +33,11 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from cgisnet.build.ply import read_cloud_ply
+from cgisnet.train.common import resolve_device, save_checkpoint
+
+from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.models import KPFCNN, preset
 from cgisnet.models.checkpoint import kpconv_config_to_dict
-from cgisnet.train.common import resolve_device, save_checkpoint
 from cgisnet.train.feature_cache import FeatureCache, build_feature_cache
 from cgisnet.train.place import train_epoch
 from cgisnet.train.place_data import (

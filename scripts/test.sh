@@ -7,4 +7,5 @@ bash "$root/scripts/install.sh" test
 cd "$root"
 .venv/bin/ruff check src tests benchmarks
 .venv/bin/ruff format --check src tests benchmarks
+.venv/bin/lint-imports --no-cache  # the import layers of docs/architecture.md
 exec .venv/bin/python -m pytest "$@"

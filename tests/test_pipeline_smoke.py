@@ -17,14 +17,14 @@ def test_tiny_pipeline_end_to_end(tmp_path):
     assert main(["build", "--scans", str(world), "--out", str(build), "--no-progress"]) == 0
     assert main([
         "train-segmentation", "--dataset", str(build), "--out", str(runs / "stage1"),
-        "--preset", "small", "--epochs", "1", "--epoch-steps", "2", "--workers", "0",
-        "--device", "cpu",
+        "--preset", "small", "--set", "loop.epochs=1", "--set", "batches.epoch_steps=2",
+        "--set", "loop.num_workers=0", "--device", "cpu", "--quiet",
     ]) == 0  # fmt: skip
     stage1 = runs / "stage1" / "best.pt"
     assert stage1.is_file()
     assert main([
         "train-place", "--dataset", str(build), "--out", str(runs / "cgisnet"), "--preset",
-        "demo", "--stage1", str(stage1), "--epochs", "1", "--device", "cpu", "--quiet",
+        "demo", "--stage1", str(stage1), "--set", "loop.epochs=1", "--device", "cpu", "--quiet",
     ]) == 0  # fmt: skip
     methods = {"cgisnet": str(runs / "cgisnet" / "best.pt"), "random": "random"}
     for name, spec in methods.items():

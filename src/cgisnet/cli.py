@@ -1,7 +1,9 @@
 """The `cgisnet` command: one subcommand per step.
 
 Each subcommand lives in its own module, which exposes `add_arguments(parser)` and `run(args) -> int`;
-this file only wires them up (modules are imported lazily so `cgisnet --help` stays fast).
+this file only wires them up (modules are imported lazily so `cgisnet --help` stays fast) and is
+the one error path: a `CgisnetError` (bad input, bad config, missing file) becomes one line on
+stderr and exit code 1; anything else is a bug and raises with its traceback.
 """
 
 from __future__ import annotations
@@ -11,11 +13,14 @@ import importlib
 import logging
 import sys
 
+from cgisnet.io.config import print_error
+from cgisnet.io.errors import CgisnetError
+
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("cgisnet.synth.cli", "generate a synthetic indoor world in ScanNet's layout"),
     "import-rgbd": ("cgisnet.rgbd.cli", "import a posed RGB-D sequence as a ScanNet-layout scan"),
-    "build": ("cgisnet.build.cli", "build the ScanNetPR place-recognition dataset from scans"),
+    "build": ("cgisnet.scannetpr.cli", "build the ScanNetPR place-recognition dataset from scans"),
     "train-segmentation": (
         "cgisnet.train.cli_segmentation",
         "stage 1: train the KPConv encoder-decoder for semantic segmentation",
@@ -63,7 +68,11 @@ def main(argv: list[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
     )
     logging.getLogger("faiss.loader").setLevel(logging.WARNING)  # "Loading faiss with AVX2…"
-    return int(importlib.import_module(args._module).run(args) or 0)
+    try:
+        return int(importlib.import_module(args._module).run(args) or 0)
+    except CgisnetError as exc:  # the user's input, config or paths: one line, not a traceback
+        print_error(args.command, exc)
+        return 1
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """`cgisnet demo`: the whole pipeline on a generated world, one command.
 
-Every step is a real `cgisnet` command (the same a user runs) and idempotent, so a second run
-reuses what the first made:
+Every step calls the library function behind a `cgisnet` command (the same a user runs, with the
+same presets) and is idempotent, so a second run reuses what the first made:
 
 1. `synth`               a synthetic world in ScanNet's layout (train / val / test scenes)
 2. `build`               ScanNetPR from it (keyframes, crops, tuples, evaluation ground truth)
@@ -21,6 +21,8 @@ import logging
 import time
 from dataclasses import dataclass, fields
 from pathlib import Path
+
+from cgisnet.io.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +71,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _preset(presets: dict, name: str, what: str):
+    if name not in presets:
+        raise ConfigError(
+            f"unknown {what} preset {name!r}; choose from {', '.join(sorted(presets))}"
+        )
+    return presets[name]
+
+
 def run(args: argparse.Namespace) -> int:
     values = {f.name: getattr(args, f.name) for f in fields(DemoConfig)}
     if str(values["no_semantics_preset"]).lower() == "none":
@@ -76,66 +86,87 @@ def run(args: argparse.Namespace) -> int:
     return run_demo(DemoConfig(**values))
 
 
-def _step(number: int, total: int, title: str, argv: list[str]) -> None:
-    from cgisnet.cli import main
+class _Step:
+    """Numbered, timed steps with one log line each."""
 
-    log.info("demo %d/%d: %s: cgisnet %s", number, total, title, " ".join(argv))
-    start = time.perf_counter()
-    code = main(argv)
-    if code != 0:
-        raise SystemExit(f"demo: step {number} ({title}) failed with exit code {code}")
-    log.info("demo %d/%d: %s done in %.0f s", number, total, title, time.perf_counter() - start)
+    def __init__(self, total: int) -> None:
+        self.total, self.number = total, 0
+
+    def __call__(self, title: str):
+        self.number += 1
+        log.info("demo %d/%d: %s", self.number, self.total, title)
+        return _Timer(f"demo {self.number}/{self.total}: {title}")
+
+
+class _Timer:
+    def __init__(self, label: str) -> None:
+        self.label = label
+
+    def __enter__(self) -> None:
+        self.start = time.perf_counter()
+
+    def __exit__(self, *exc) -> None:
+        if exc[0] is None:
+            log.info("%s done in %.0f s", self.label, time.perf_counter() - self.start)
 
 
 def run_demo(cfg: DemoConfig) -> int:
     """Run every step; prints the table and the paths of the figures at the end."""
+    from cgisnet.report.cli import write_report
+    from cgisnet.retrieval.describer import is_checkpoint_spec, load_describer
+    from cgisnet.retrieval.evaluate import evaluate_split
+    from cgisnet.scannetpr.cli import PRESETS as BUILD_PRESETS
+    from cgisnet.scannetpr.cli import format_summary
+    from cgisnet.scannetpr.pipeline import run_build
+    from cgisnet.synth.config import SynthConfig
+    from cgisnet.synth.world import generate_world
+    from cgisnet.train.place import train_place
+    from cgisnet.train.presets_place import PRESETS as PLACE_PRESETS
+    from cgisnet.train.presets_segmentation import PRESETS as SEGMENTATION_PRESETS
+    from cgisnet.train.segmentation import train_segmentation
+
     out = cfg.out
     world, build, runs, results = out / "world", out / "scannetpr", out / "runs", out / "results"
-    report = out / "report"
-    dev = ["--device", cfg.device]
     start = time.perf_counter()
-    total = 6
-    _step(1, total, "synthetic world", [
-        "synth", "--out", str(world), "--scenes", str(cfg.scenes),
-        "--scans-per-scene", str(cfg.scans_per_scene), "--seed", str(cfg.seed),
-        "--workers", str(cfg.workers),
-    ])  # fmt: skip
-    _step(2, total, "ScanNetPR build", [
-        "build", "--scans", str(world), "--out", str(build), "--crop", cfg.crop,
-        "--workers", str(cfg.workers),
-    ])  # fmt: skip
+    step = _Step(6 + bool(cfg.no_semantics_preset))
+    with step("synthetic world"):
+        synth = SynthConfig(scenes=cfg.scenes, scans_per_scene=cfg.scans_per_scene,
+                            seed=cfg.seed, workers=cfg.workers)  # fmt: skip
+        generate_world(synth, world)
+    with step("ScanNetPR build"):
+        report = run_build(world, build, BUILD_PRESETS[cfg.crop], workers=cfg.workers)
+        log.info("%s", format_summary(report, build))
     stage1 = runs / "stage1"
-    _step(3, total, "stage 1 (segmentation)", [
-        "train-segmentation", "--dataset", str(build), "--out", str(stage1),
-        "--preset", cfg.stage1_preset, *dev,
-    ])  # fmt: skip
-    _step(4, total, "stage 2 (CGiS-Net)", [
-        "train-place", "--dataset", str(build), "--out", str(runs / "cgisnet"),
-        "--preset", cfg.stage2_preset, "--stage1", str(stage1 / "best.pt"), *dev,
-    ])  # fmt: skip
+    with step("stage 1 (segmentation)"):
+        seg = _preset(SEGMENTATION_PRESETS, cfg.stage1_preset, "stage-1")
+        train_segmentation(build, stage1, seg, cfg.device)
+    with step("stage 2 (CGiS-Net)"):
+        place = _preset(PLACE_PRESETS, cfg.stage2_preset, "stage-2")
+        train_place(build, runs / "cgisnet", place, stage1 / "best.pt", cfg.device)
     methods = {"cgisnet": str(runs / "cgisnet" / "best.pt")}
     if cfg.no_semantics_preset:
-        _step(4, total, "stage 2 (w/o semantics)", [
-            "train-place", "--dataset", str(build), "--out", str(runs / "no_semantics"),
-            "--preset", cfg.no_semantics_preset, *dev,
-        ])  # fmt: skip
+        with step("stage 2 (w/o semantics)"):
+            place = _preset(PLACE_PRESETS, cfg.no_semantics_preset, "stage-2")
+            train_place(build, runs / "no_semantics", place, None, cfg.device)
         methods["no_semantics"] = str(runs / "no_semantics" / "best.pt")
     methods.update({"histogram": "histogram", "random": "random"})
-    for name, spec in methods.items():
-        _step(5, total, f"evaluate {name}", [
-            "evaluate", "--dataset", str(build), "--split", "test", "--method", spec,
-            "--out", str(results / f"{name}.json"), *dev,
-        ])  # fmt: skip
-    _step(6, total, "report", [
-        "report", *[str(results / f"{n}.json") for n in methods], "--out", str(report),
-    ])  # fmt: skip
+    with step("evaluation on the test split"):
+        for name, spec in methods.items():
+            evaluate_split(
+                build, "test", load_describer(spec, cfg.device), results / f"{name}.json",
+                config={"method_spec": spec}, checkpoint=spec if is_checkpoint_spec(spec) else None,
+            )  # fmt: skip
+    with step("report"):
+        report_md = write_report([results / f"{n}.json" for n in methods], out / "report")
     recalls = {n: json.loads((results / f"{n}.json").read_text())["recall_at_k"] for n in methods}
     log.info(
         "demo: done in %.0f s. Test Recall@1: %s. Table: %s, figures: %s",
         time.perf_counter() - start,
         ", ".join(f"{n} {100 * r['1']:.1f}%" for n, r in recalls.items()),
-        report / "report.md",
-        ", ".join(str(p) for p in sorted(report.rglob("*.png")) if "thumbs" not in p.parts),
+        report_md,
+        ", ".join(
+            str(p) for p in sorted(report_md.parent.rglob("*.png")) if "thumbs" not in p.parts
+        ),
     )
-    print((report / "report.md").read_text())
+    print(report_md.read_text())
     return 0

@@ -13,7 +13,7 @@ from cgisnet.baselines.histogram import (
     colour_blocks,
     soft_histogram,
 )
-from cgisnet.build.ply import Cloud
+from cgisnet.io.cloud import Cloud
 
 
 def make_cloud(seed: int, n: int = 700) -> Cloud:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cgisnet.baselines.random_descriptor import RandomConfig, RandomDescriptor, key_seed
-from cgisnet.build.ply import Cloud
+from cgisnet.io.cloud import Cloud
 
 
 def cloud(n: int = 10, seed: int = 0) -> Cloud:

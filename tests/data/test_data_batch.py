@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from cgisnet.data.batch import KPConvBatch, KPConvCollate, collate_clouds
+from cgisnet.data.batch import Collate, KPConvBatch, collate_clouds
 from cgisnet.kpconv.pyramid import PyramidConfig
 
 CFG = PyramidConfig(
@@ -75,16 +75,25 @@ def test_collate_errors_name_the_item():
         collate_clouds([], CFG)
 
 
-def test_collate_in_a_dataloader_is_seeded():
-    items = [cloud(120, s)[:2] for s in range(4)]
-    collate = KPConvCollate(PyramidConfig(**{**CFG.__dict__, "random_grid_rotation": True}))
+def test_collate_draws_rotations_from_the_samples_seeds():
+    from cgisnet.data.inputs import Sample
 
-    def run():
-        torch.manual_seed(0)
-        loader = torch.utils.data.DataLoader(items, batch_size=2, collate_fn=collate, num_workers=1)
+    def items(seed0: int) -> list:
+        return [
+            Sample(xyz=c[0], rgb=None, features=c[1], seed=seed0 + s)
+            for s, c in enumerate(cloud(120, s) for s in range(4))
+        ]
+
+    collate = Collate(PyramidConfig(**{**CFG.__dict__, "random_grid_rotation": True}))
+
+    def run(seed0: int, workers: int):
+        loader = torch.utils.data.DataLoader(
+            items(seed0), batch_size=2, collate_fn=collate, num_workers=workers
+        )
         return [b.points[1] for b in loader]
 
-    first, second = run(), run()
+    first, second = run(0, 0), run(0, 1)
     assert all(torch.equal(x, y) for x, y in zip(first, second, strict=True))
-    plain = collate_clouds(items[:2], CFG)
+    assert not torch.equal(run(7, 0)[0], first[0])  # other seeds, other grids
+    plain = collate_clouds(items(0)[:2], CFG)
     assert not torch.equal(first[0], plain.points[1])  # the grid really was rotated

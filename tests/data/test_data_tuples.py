@@ -5,11 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cgisnet.build.tuples import ScanKeyframes, tuples_document
 from cgisnet.data.tuples import OFFICIAL_SIZE_QUOTA, TupleConfig, TupleSampler
+from cgisnet.io.artifacts import PlaceTuples
+from cgisnet.io.errors import FormatError
+from cgisnet.scannetpr.tuples import ScanKeyframes, tuples_document
 
 
-def make_doc(num_scenes: int = 4, scans_per_scene: int = 2, seed: int = 0) -> dict:
+def make_doc(num_scenes: int = 4, scans_per_scene: int = 2, seed: int = 0) -> PlaceTuples:
     """Keyframes walking along a line per scan (0.8 m apart), so each has near (< 2 m) and far
     (> 4 m) keyframes of its own scan; the first scan of scene 0 is short (few positives)."""
     rng = np.random.default_rng(seed)
@@ -25,7 +27,7 @@ def make_doc(num_scenes: int = 4, scans_per_scene: int = 2, seed: int = 0) -> di
                     f"scene{sc:04d}_{k:02d}", f"scene{sc:04d}", list(range(0, 15 * n, 15)), steps
                 )
             )
-    return tuples_document("train", scans, 2.0, 4.0)
+    return PlaceTuples.from_doc(tuples_document("train", scans, 2.0, 4.0))
 
 
 def draws(sampler: TupleSampler, epochs: int = 3):
@@ -96,7 +98,7 @@ def test_official_other_negative_reproduces_the_bug():
 def test_skipped_anchors_are_counted_like_a_plain_loop():
     doc = make_doc()
     s = TupleSampler(doc, TupleConfig())
-    expected = sum(len(p) < 2 for scan in doc["scans"].values() for p in scan["positives"])
+    expected = sum(len(p) < 2 for scan in doc.scans.values() for p in scan.positives)
     assert expected > 0
     assert s.skipped["fewer_positives"] == expected
     assert len(s) + expected == len(s.keys)
@@ -139,8 +141,8 @@ def test_too_few_scenes_and_bad_documents():
         TupleSampler(make_doc(num_scenes=1), TupleConfig(other_negative="official"))
     with pytest.raises(ValueError, match="other_negative"):
         TupleConfig(other_negative="buggy")
-    doc = make_doc()
-    scan = next(iter(doc["scans"].values()))
-    scan["positives"][0] = [99]
-    with pytest.raises(Exception, match="keyframe indices"):
-        TupleSampler(doc, TupleConfig(), source="tuples/train.json")
+    raw = tuples_document("train", [ScanKeyframes("s_00", "s", [0, 15], np.zeros((2, 3)))], 2, 4)
+    raw["scans"]["s_00"]["positives"][0] = [99]
+    with pytest.raises(FormatError, match="keyframe indices") as e:
+        PlaceTuples.from_doc(raw, "tuples/train.json")
+    assert "tuples/train.json" in str(e.value)

@@ -7,10 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from cgisnet.build import BuildConfig, load_manifest, run_build
 from cgisnet.cli import main
+from cgisnet.io.artifacts import Manifest
 from cgisnet.retrieval.database import PlaceDatabase
 from cgisnet.retrieval.results import read_results, stable_part
+from cgisnet.scannetpr import BuildConfig, run_build
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +96,7 @@ def test_evaluate_reuses_saved_descriptors(built, saved, tmp_path, capsys):
 def test_extract_saves_descriptors_and_the_evaluation_database(built, saved, tmp_path):
     with np.load(saved / "test.npz", allow_pickle=False) as raw:
         keys, x = list(raw["keys"]), raw["descriptors"]
-    manifest = load_manifest(built)
+    manifest = Manifest.read(built).doc
     assert keys == [kf["id"] for kf in manifest["keyframes"] if kf["split"] == "test"]
     db = PlaceDatabase.load(saved / "db")
     gt = truth(built)
@@ -238,5 +239,8 @@ def test_clear_errors(built, saved, tmp_path, capsys):
         == 1
     )
     assert "manifest.json: no such file" in capsys.readouterr().err
-    assert evaluate(built, tmp_path / "r.json") == 2  # neither --method nor --descriptors
+    assert evaluate(built, tmp_path / "r.json") == 1  # neither --method nor --descriptors
+    assert "give --method or --descriptors" in capsys.readouterr().err
+    assert evaluate(built, tmp_path / "r.json", "--method", "random", "--set", "batch=3") == 1
+    assert "has no field 'batch'" in capsys.readouterr().err
     assert not (tmp_path / "r.json").exists()

@@ -13,8 +13,8 @@ import time
 import numpy as np
 import pytest
 
-from cgisnet.errors import FormatError
-from cgisnet.retrieval.atomic_folder import CRASH_POINTS, sibling
+from cgisnet.io.atomic_folder import CRASH_POINTS, sibling
+from cgisnet.io.errors import FormatError
 from cgisnet.retrieval.database import PlaceDatabase
 
 

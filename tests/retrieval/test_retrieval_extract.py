@@ -1,4 +1,5 @@
-"""Descriptor extraction off a built tiny world, and the descriptors file."""
+"""Describing a split of a built tiny world (the one descriptor loop), extraction into a
+descriptors file, and that file."""
 
 from __future__ import annotations
 
@@ -8,16 +9,12 @@ import numpy as np
 import pytest
 
 from cgisnet.baselines import HistogramDescriptor, RandomDescriptor
-from cgisnet.build import BuildConfig, cloud_path, load_manifest, read_cloud_ply, run_build
-from cgisnet.errors import FormatError
-from cgisnet.retrieval.extract import (
-    DatasetError,
-    aligned_to,
-    extract_descriptors,
-    load_descriptors,
-    open_split,
-    save_descriptors,
-)
+from cgisnet.io.artifacts import Manifest
+from cgisnet.io.cloud import read_cloud_ply
+from cgisnet.io.errors import FormatError, InputError, MissingInputError
+from cgisnet.retrieval.describe import describe_keyframes
+from cgisnet.retrieval.extract import aligned_to, extract_split, load_descriptors, save_descriptors
+from cgisnet.scannetpr import BuildConfig, run_build
 
 
 @pytest.fixture(scope="module")
@@ -27,32 +24,45 @@ def built(tiny_world, tmp_path_factory):
     return out
 
 
-def test_keys_in_manifest_order_and_descriptors_of_their_clouds(built):
-    keys, x, per_cloud = extract_descriptors(built, "test", HistogramDescriptor(), progress=False)
-    manifest = load_manifest(built)
+def describe_split(dataset, split, describer, batch_size=16):
+    """(keys, descriptors, seconds) of a split through the one descriptor loop."""
+    manifest = Manifest.read(dataset)
+    keyframes = manifest.require_split(split)
+    x, seconds = describe_keyframes(describer, manifest, keyframes, batch_size, progress=False)
+    return [kf.id for kf in keyframes], x, seconds
+
+
+def test_keys_in_manifest_order_and_descriptors_of_their_clouds(built, tmp_path):
+    keys, x, seconds = describe_split(built, "test", HistogramDescriptor())
+    manifest = Manifest.read(built).doc
     test_kfs = [kf for kf in manifest["keyframes"] if kf["split"] == "test"]
     assert keys == [kf["id"] for kf in test_kfs] and len(keys) >= 3
     assert x.shape == (len(keys), HistogramDescriptor().dim) and x.dtype == np.float32
     np.testing.assert_allclose(np.linalg.norm(x, axis=1), 1.0, atol=1e-6)
-    assert per_cloud >= 0.0
+    assert seconds >= 0.0
     # each row describes that keyframe's own PLY
-    last = read_cloud_ply(cloud_path(built, test_kfs[-1]))
+    last = read_cloud_ply(built / test_kfs[-1]["cloud"])
     assert np.array_equal(HistogramDescriptor().describe([last])[0], x[-1])
+    done = extract_split(built, "test", HistogramDescriptor(), tmp_path / "t.npz",
+                         database=tmp_path / "db", progress=False)  # fmt: skip
+    assert done.keys == keys and np.array_equal(done.descriptors, x)
+    assert np.array_equal(load_descriptors(tmp_path / "t.npz").descriptors, x)
+    assert done.database_size == len(Manifest.read(built).ground_truth("test").database)
 
 
 @pytest.mark.parametrize(
     "describer", [HistogramDescriptor(), RandomDescriptor()], ids=lambda d: d.name
 )
 def test_deterministic_and_batch_size_free(built, describer):
-    k1, x1, _ = extract_descriptors(built / "manifest.json", "val", describer, 16, False)
-    k2, x2, _ = extract_descriptors(built, "val", describer, 1, False)
-    k3, x3, _ = extract_descriptors(built, "val", describer, 3, False)
+    k1, x1, _ = describe_split(built / "manifest.json", "val", describer, 16)
+    k2, x2, _ = describe_split(built, "val", describer, 1)
+    k3, x3, _ = describe_split(built, "val", describer, 3)
     assert k1 == k2 == k3
     assert np.array_equal(x1, x2) and np.array_equal(x1, x3)
 
 
 def test_descriptor_file_round_trip_without_pickles(built, tmp_path):
-    keys, x, per_cloud = extract_descriptors(built, "test", RandomDescriptor(), progress=False)
+    keys, x, per_cloud = describe_split(built, "test", RandomDescriptor())
     path = save_descriptors(
         tmp_path / "d.npz",
         keys,
@@ -89,16 +99,16 @@ def test_bad_descriptor_files(tmp_path):
 
 
 def test_missing_split_manifest_and_cloud_are_clear_errors(built, tmp_path):
-    with pytest.raises(DatasetError, match=r"split 'nope' is not in this build \(splits: .*test"):
-        open_split(built, "nope")
-    with pytest.raises(DatasetError, match=r"manifest\.json: no such file"):
-        open_split(tmp_path / "not_a_build", "test")
+    with pytest.raises(InputError, match=r"split 'nope' is not in this build \(splits: .*test"):
+        Manifest.read(built).require_split("nope")
+    with pytest.raises(MissingInputError, match=r"manifest\.json: no such file"):
+        Manifest.read(tmp_path / "not_a_build")
     broken = tmp_path / "broken"
     shutil.copytree(built, broken)
-    kf = open_split(broken, "test").keyframes[1]
-    cloud_path(broken, kf).unlink()
-    with pytest.raises(FormatError, match=rf"{kf['frame']:06d}\.ply.*{kf['id']}.*missing"):
-        extract_descriptors(broken, "test", HistogramDescriptor(), progress=False)
+    kf = Manifest.read(broken).require_split("test")[1]
+    Manifest.read(broken).cloud_path(kf).unlink()
+    with pytest.raises(FormatError, match=rf"{kf.frame:06d}\.ply.*{kf.id}.*missing"):
+        describe_split(broken, "test", HistogramDescriptor())
 
 
 class WrongShape:
@@ -113,4 +123,4 @@ class WrongShape:
 
 def test_a_describer_breaking_the_contract_is_named(built):
     with pytest.raises(ValueError, match="'wrong' returned shape"):
-        extract_descriptors(built, "test", WrongShape(), progress=False)
+        describe_split(built, "test", WrongShape())

@@ -1,78 +1,19 @@
-"""The evaluation protocol against plain loops and hand-made rankings."""
+"""Recall@K against the builder's true matches: plain loops and hand-made rankings."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from cgisnet.build.ground_truth import greedy_database as builder_greedy
 from cgisnet.retrieval.protocol import (
     KeyframeTable,
     evaluate_retrieval,
     exact_search,
-    greedy_database,
-    match_matrix,
+    hits_of,
     recall_at_k,
-    split_database_queries,
     top_one_percent_k,
-    true_matches,
 )
-
-
-def plain_greedy(scans, centroids, radius):
-    chosen = []
-    for k in range(len(scans)):
-        ok = True
-        for j in chosen:
-            if scans[j] == scans[k]:
-                d = sum((centroids[k][a] - centroids[j][a]) ** 2 for a in range(3)) ** 0.5
-                if d < radius:
-                    ok = False
-        if ok:
-            chosen.append(k)
-    return chosen
-
-
-def random_walks(rng, n=400, scans=5):
-    scan_ids = [f"scene{s // 2:04d}_{s % 2:02d}" for s in rng.integers(0, scans, n)]
-    centroids = np.cumsum(rng.normal(0, 0.7, (n, 3)), axis=0)
-    return scan_ids, centroids
-
-
-def test_greedy_database_matches_plain_loop_and_builder():
-    rng = np.random.default_rng(0)
-    scans, cent = random_walks(rng)
-    got = greedy_database(scans, cent, 3.0)
-    assert got.tolist() == plain_greedy(scans, cent.tolist(), 3.0)
-    for s in sorted(set(scans)):  # per scan, the builder's own rule picks the same entries
-        rows = np.flatnonzero(np.array(scans) == s)
-        assert rows[builder_greedy(cent[rows], 3.0)].tolist() == [g for g in got if scans[g] == s]
-    db, q = split_database_queries(scans, cent, 3.0)
-    assert sorted([*db.tolist(), *q.tolist()]) == list(range(len(scans)))
-    assert len(set(db) & set(q)) == 0
-
-
-def test_greedy_boundary_is_inclusive_at_radius():
-    cent = np.array([[0, 0, 0], [3.0, 0, 0], [2.999, 0, 0], [0, 0, 0]], float)
-    assert greedy_database(["a", "a", "a", "b"], cent, 3.0).tolist() == [0, 1, 3]
-
-
-def test_true_matches_vs_loop():
-    rng = np.random.default_rng(1)
-    scans, cent = random_walks(rng, 300)
-    table = KeyframeTable.from_meta({"scan": scans, "centroid_world": cent})
-    db, q = split_database_queries(scans, cent)
-    qt, dt = table.subset(q), table.subset(db)
-    got = true_matches(qt, dt, 3.0)
-    for i in range(len(qt)):
-        want = [
-            j
-            for j in range(len(dt))
-            if dt.scans[j] == qt.scans[i]
-            and np.linalg.norm(dt.centroids_world[j] - qt.centroids_world[i]) < 3.0
-        ]
-        assert got[i].tolist() == want
-        assert want, "the greedy 3 m rule leaves every query a true match"
+from cgisnet.scannetpr.ground_truth import is_correct
 
 
 def test_recall_hand_made_rankings():
@@ -80,8 +21,6 @@ def test_recall_hand_made_rankings():
     matches = [{0}, {1}, {5}, set()]  # q2's true place (5) is absent; q3 has none
     r = recall_at_k(ranked, matches, ks=(1, 2, 3))
     assert r == {1: 0.25, 2: 0.25, 3: 0.5}
-    call = recall_at_k(ranked, lambda q, d: d in matches[q], ks=(1, 2, 3))
-    assert call == r
 
 
 def test_recall_negative_one_never_matches_and_k_beyond_width():
@@ -140,12 +79,14 @@ def hand_made():
         {"id": "B/3", "scan": "B", "centroid_world": [2.5, 0, 0]},
         {"id": "B/5", "scan": "B", "centroid_world": [3.5, 0, 0]},
     ]
-    return xq, xb, q, db
+    qt, dt = KeyframeTable.from_meta(q), KeyframeTable.from_meta(db)
+    correct = is_correct(qt.scans, qt.centroids_world, dt.scans, dt.centroids_world, 3.0)
+    return xq, xb, qt, dt, [np.flatnonzero(row) for row in correct]
 
 
 def test_evaluate_retrieval_hand_checked():
-    xq, xb, q, db = hand_made()
-    r = evaluate_retrieval(xq, xb, q, db, ks=(1, 2, 3, 5), store_k=3)
+    xq, xb, q, db, matches = hand_made()
+    r = evaluate_retrieval(xq, xb, q, db, matches, ks=(1, 2, 3, 5), store_k=3)
     # q0 → A/0 (1 m) ✓; q1 → B/0 ✗, then the tie A/0 (4 m ✗) before A/9 (1 m ✓ at rank 3);
     # q2 → B/0 (2.5 m) ✓; q3 → A/9 ✗, A/0 ✗, B/0 (3.5 m ✗): no true match at all.
     assert r["recall_at_k"] == {"1": 0.5, "2": 0.5, "3": 0.75, "5": 0.75}
@@ -167,17 +108,15 @@ def test_evaluate_retrieval_hand_checked():
     assert r["queries"][3]["answerable"] is False
 
 
-def test_evaluate_retrieval_custom_search_and_match_matrix():
-    xq, xb, q, db = hand_made()
+def test_evaluate_retrieval_custom_search_and_hits():
+    xq, xb, q, db, matches = hand_made()
     calls = []
 
     def search(x, k):
         calls.append(k)
         return exact_search(x, xb, k)
 
-    r = evaluate_retrieval(xq, xb, q, db, ks=(1, 25), search=search)
+    r = evaluate_retrieval(xq, xb, q, db, matches, ks=(1, 25), search=search)
     assert calls == [25] and r["recall_at_k"]["25"] == 0.75  # 25 > database: whole database
-    hits = match_matrix(
-        KeyframeTable.from_meta(q), KeyframeTable.from_meta(db), [[0], [-1], [2], [2]], 3.0
-    )
+    hits = hits_of(np.array([[0], [-1], [2], [2]]), matches)
     assert hits[:, 0].tolist() == [True, False, True, False]

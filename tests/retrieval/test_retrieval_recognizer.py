@@ -8,15 +8,13 @@ import numpy as np
 import pytest
 
 from cgisnet.baselines import HistogramDescriptor, RandomConfig, RandomDescriptor
-from cgisnet.build import BuildConfig, cloud_path, read_cloud_ply, run_build
+from cgisnet.io.artifacts import Manifest
+from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.retrieval.database import PlaceDatabase
-from cgisnet.retrieval.extract import (
-    database_records,
-    describe_batches,
-    eval_ground_truth,
-    open_split,
-)
+from cgisnet.retrieval.describe import describe_keyframes
+from cgisnet.retrieval.extract import database_records
 from cgisnet.retrieval.recognizer import Match, PlaceRecognizer
+from cgisnet.scannetpr import BuildConfig, run_build
 
 
 @pytest.fixture(scope="module")
@@ -24,28 +22,29 @@ def world_db(tiny_world, tmp_path_factory):
     """A histogram database of every val keyframe, saved; returns (build split, folder)."""
     out = tmp_path_factory.mktemp("recognizer")
     run_build(tiny_world, out / "build", BuildConfig(), progress=False)
-    build = open_split(out / "build", "val")
-    x, _ = describe_batches(HistogramDescriptor(), build, progress=False)
-    db = PlaceDatabase.build(x, database_records(build, build.keyframes, "histogram"))
+    manifest = Manifest.read(out / "build")
+    keyframes = manifest.require_split("val")
+    x, _ = describe_keyframes(HistogramDescriptor(), manifest, keyframes, progress=False)
+    db = PlaceDatabase.build(x, database_records(manifest, keyframes, "histogram"))
     db.save(out / "db")
-    return build, out / "db"
+    return (manifest, keyframes), out / "db"
 
 
 def test_own_cloud_is_rank_one_at_distance_zero(world_db):
-    build, folder = world_db
+    (manifest, keyframes), folder = world_db
     rec = PlaceRecognizer.from_paths("histogram", folder)
-    kfs = build.keyframes[2:5]
-    clouds = [read_cloud_ply(cloud_path(build.root, kf)) for kf in kfs]
+    kfs = keyframes[2:5]
+    clouds = [read_cloud_ply(manifest.cloud_path(kf)) for kf in kfs]
     results = rec.query(clouds, k=3)
     assert len(results) == 3
     for kf, matches in zip(kfs, results, strict=True):
         assert [m.rank for m in matches] == [1, 2, 3]
         assert all(isinstance(m, Match) for m in matches)
-        assert matches[0].metadata["key"] == kf["id"] and matches[0].distance < 1e-3
+        assert matches[0].metadata["key"] == kf.id and matches[0].distance < 1e-3
         assert [m.distance for m in matches] == sorted(m.distance for m in matches)
         meta = matches[0].metadata
-        assert meta["scan"] == kf["scan"] and meta["frame"] == kf["frame"]
-        assert np.allclose(meta["centroid_world"], kf["centroid_world"])
+        assert meta["scan"] == kf.scan and meta["frame"] == kf.frame
+        assert np.allclose(meta["centroid_world"], kf.centroid_world)
         assert Path(meta["cloud"]).is_file()
     np.testing.assert_array_equal(rec.describe(clouds), HistogramDescriptor().describe(clouds))
 
@@ -73,16 +72,16 @@ def test_incompatible_describers_and_missing_folder(world_db, tmp_path):
 
 def test_random_recognizer_with_keys(world_db, tmp_path):
     """A random-descriptor map answers a keyframe's key with that keyframe (seeded by key)."""
-    build, _ = world_db
+    (manifest, keyframes), _ = world_db
     d = RandomDescriptor()
-    keys = build.keys
-    clouds = [read_cloud_ply(cloud_path(build.root, kf)) for kf in build.keyframes]
+    keys = [kf.id for kf in keyframes]
+    clouds = [read_cloud_ply(manifest.cloud_path(kf)) for kf in keyframes]
     PlaceDatabase.build(
-        d.describe(clouds, keys), database_records(build, build.keyframes, "random")
+        d.describe(clouds, keys), database_records(manifest, keyframes, "random")
     ).save(tmp_path / "r")
     rec = PlaceRecognizer.from_paths("random", tmp_path / "r")
     (matches,) = rec.query(clouds[:1], k=1, keys=keys[:1])
     assert matches[0].metadata["key"] == keys[0] and matches[0].distance < 1e-3
     with pytest.raises(ValueError, match="needs a key"):
         rec.query(clouds[:1], k=1)
-    assert eval_ground_truth(build)["split"] == "val"
+    assert manifest.ground_truth("val").split == "val"

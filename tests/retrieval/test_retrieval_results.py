@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from cgisnet.errors import FormatError
+from cgisnet.io.artifacts import EVAL_FORMAT, GroundTruth, Keyframe
+from cgisnet.io.errors import FormatError, InputError
 from cgisnet.retrieval.evaluate import ProtocolConfig, evaluate_descriptors
-from cgisnet.retrieval.protocol import greedy_database
 from cgisnet.retrieval.results import (
     VOLATILE_KEYS,
     read_results,
@@ -18,6 +18,7 @@ from cgisnet.retrieval.results import (
     stable_part,
     write_results,
 )
+from cgisnet.scannetpr.ground_truth import greedy_database, is_correct
 
 
 def synthetic_split(seed=0, n=240, scans=4):
@@ -28,13 +29,20 @@ def synthetic_split(seed=0, n=240, scans=4):
         [np.cumsum(rng.normal(0, 0.6, (n // scans, 3)), 0) for _ in range(scans)]
     )
     keyframes = [
-        {
-            "id": f"scene{s:04d}_00/{15 * k}",
-            "scan": f"scene{s:04d}_00",
-            "scene": f"scene{s:04d}",
-            "centroid_world": c.tolist(),
-            "cloud": f"clouds/scene{s:04d}_00/{15 * k:06d}.ply",
-        }
+        Keyframe(
+            id=f"scene{s:04d}_00/{15 * k}",
+            split="test",
+            scene=f"scene{s:04d}",
+            scan=f"scene{s:04d}_00",
+            frame=15 * k,
+            index=k,
+            cloud=f"clouds/scene{s:04d}_00/{15 * k:06d}.ply",
+            centroid_world=c,
+            camera_centre=c,
+            pose=np.eye(4),
+            num_points=100,
+            recipe="official",
+        )
         for k, (s, c) in enumerate(zip(scan, centroids, strict=True))
     ]
     place = np.concatenate([centroids, 5.0 * scan[:, None]], axis=1)  # scans apart in "place"
@@ -42,10 +50,32 @@ def synthetic_split(seed=0, n=240, scans=4):
     return keyframes, x / np.linalg.norm(x, axis=1, keepdims=True)
 
 
-def run(x, keyframes, tmp_path, name, **kw):
+def truth_of(keyframes, database_ids=None) -> GroundTruth:
+    """The ground truth the builder would write: the greedy database (or the given one) and each
+    query's true matches by the builder's rule."""
+    scans = [kf.scan for kf in keyframes]
+    cent = np.array([kf.centroid_world for kf in keyframes])
+    if database_ids is None:
+        db = greedy_database(scans, cent, 3.0).tolist()
+    else:
+        db = [i for i, kf in enumerate(keyframes) if kf.id in set(database_ids)]
+    q = [i for i in range(len(keyframes)) if i not in set(db)]
+    ok = is_correct([scans[i] for i in q], cent[q], [scans[j] for j in db], cent[db], 3.0)
+    queries = [
+        {"id": keyframes[i].id, "matches": [keyframes[db[j]].id for j in np.flatnonzero(row)]}
+        for i, row in zip(q, ok, strict=True)
+    ]
+    database = [keyframes[i].id for i in db] if database_ids is None else list(database_ids)
+    doc = {"format": EVAL_FORMAT, "split": "test", "database_m": 3.0, "success_m": 3.0,
+           "database": database, "queries": queries}  # fmt: skip
+    return GroundTruth.from_doc(doc)
+
+
+def run(x, keyframes, tmp_path, name, database_ids=None, **kw):
     r = evaluate_descriptors(
         x,
         keyframes,
+        truth_of(keyframes, database_ids),
         method="cgisnet",
         dataset={"root": str(tmp_path / "data"), "split": "test"},
         descriptor_seconds=1.5,
@@ -70,8 +100,7 @@ def test_evaluate_twice_gives_identical_numbers(tmp_path):
 def test_results_content_follows_the_protocol(tmp_path):
     keyframes, x = synthetic_split()
     r = read_results(run(x, keyframes, tmp_path, "r.json"))
-    scans = [k["scan"] for k in keyframes]
-    db = greedy_database(scans, np.array([k["centroid_world"] for k in keyframes]))
+    db = truth_of(keyframes).database
     assert r["dataset"]["database"] == len(db)
     assert r["dataset"]["queries"] == len(keyframes) - len(db) == len(r["queries"])
     assert sorted(r["recall_at_k"], key=int) == ["1", "2", "3", "5", "10", "25"]
@@ -82,7 +111,8 @@ def test_results_content_follows_the_protocol(tmp_path):
     assert r["config"]["model"]["descriptor_dim"] == 32
     assert r["timing"]["descriptor_s_per_query"] == pytest.approx(1.5 / len(keyframes), abs=1e-6)
     assert r["timing"]["search_s_per_query"] > 0 and r["memory"]["peak_rss_mib"] > 10
-    assert r["keyframes"][keyframes[0]["id"]]["database"] is True
+    assert r["keyframes"][keyframes[0].id]["database"] is True
+    assert r["protocol"]["success_m"] == 3.0 and r["protocol"]["database_m"] == 3.0
     q = r["queries"][0]
     assert len(q["retrieved"]) == 10 and q["success"][0] == (q["first_correct_rank"] == 1)
     hits = [qq["first_correct_rank"] == 1 for qq in r["queries"]]
@@ -91,7 +121,7 @@ def test_results_content_follows_the_protocol(tmp_path):
 
 def test_given_database_ids_and_ivf_factory(tmp_path):
     keyframes, x = synthetic_split()
-    ids = [keyframes[i]["id"] for i in range(0, 240, 10)]
+    ids = [keyframes[i].id for i in range(0, 240, 10)]
     cfg = ProtocolConfig(ks=(1, 3), factory="IVF4,Flat", search_parameters="nprobe=4")
     r = read_results(run(x, keyframes, tmp_path, "r.json", cfg=cfg, database_ids=ids))
     assert r["dataset"]["database"] == 24 and r["protocol"]["search_parameters"] == "nprobe=4"
@@ -99,7 +129,7 @@ def test_given_database_ids_and_ivf_factory(tmp_path):
         run(x, keyframes, tmp_path, "f.json", cfg=ProtocolConfig(ks=(1, 3)), database_ids=ids)
     )
     assert r["recall_at_k"] == flat["recall_at_k"]  # nprobe = all lists: exact
-    with pytest.raises(ValueError, match="not keyframes"):
+    with pytest.raises(InputError, match="not keyframes"):
         run(x, keyframes, tmp_path, "x.json", database_ids=["nope/1"])
 
 

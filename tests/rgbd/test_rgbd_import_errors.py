@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 
@@ -11,18 +10,17 @@ import pytest
 from PIL import Image
 
 from cgisnet import scannet
-from cgisnet.errors import FormatError
+from cgisnet.io.errors import FormatError
 from cgisnet.rgbd import ImportConfig, import_rgbd
-from cgisnet.rgbd import cli as rgbd_cli
 
 QUIET = ImportConfig(progress=False)
 
 
 def cgisnet_import_rgbd(argv: list[str]) -> int:
-    """`cgisnet import-rgbd ARGV` through the command module's own parser (as cgisnet.cli wires it)."""
-    parser = argparse.ArgumentParser(prog="cgisnet import-rgbd")
-    rgbd_cli.add_arguments(parser)
-    return rgbd_cli.run(parser.parse_args(argv))
+    """`cgisnet import-rgbd ARGV`, as a user runs it (errors become one line and exit code 1)."""
+    from cgisnet.cli import main
+
+    return main(["import-rgbd", *argv])
 
 
 def test_bad_frames_are_skipped_with_reasons(tmp_path, box_sequence):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from cgisnet.errors import FormatError
+from cgisnet.io.errors import FormatError
 from cgisnet.rgbd.layouts import detect_layout, open_sequence
 from cgisnet.rgbd.tum import associate_one_to_one, nearest, poses_from_tum
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from cgisnet.errors import FormatError
 from cgisnet.geometry import Intrinsics, is_valid_pose
+from cgisnet.io.errors import FormatError
 from cgisnet.scannet import (
     export_frame_ids,
     export_sens,

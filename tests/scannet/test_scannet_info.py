@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cgisnet.errors import FormatError
+from cgisnet.io.errors import FormatError
 from cgisnet.scannet import (
     SPLITS,
     find_split_files,

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from cgisnet.errors import FormatError
+from cgisnet.io.errors import FormatError
 from cgisnet.scannet import (
     BENCHMARK_CLASS_NAMES,
     BENCHMARK_NYU40_IDS,

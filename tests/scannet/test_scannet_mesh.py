@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from plyfile import PlyData
 
-from cgisnet.errors import FormatError
+from cgisnet.io.errors import FormatError
 from cgisnet.scannet import read_labels_ply, read_mesh_vertices, write_labels_ply, write_mesh_ply
 
 
@@ -68,13 +68,13 @@ def test_missing_vertex_property(tmp_path, missing):
     path.write_bytes(_binary_ply(3, drop=missing))
     with pytest.raises(FormatError) as e:
         read_mesh_vertices(path)
-    assert e.value.field == f"vertex property '{missing}'" and "m.ply" in str(e.value)
+    assert e.value.field == f"vertex property {missing}" and "m.ply" in str(e.value)
 
 
 def test_labels_ply_without_label(tmp_path):
     path = tmp_path / "l.ply"
     path.write_bytes(_binary_ply(3))
-    with pytest.raises(FormatError, match="'label'"):
+    with pytest.raises(FormatError, match="vertex property label"):
         read_labels_ply(path)
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from cgisnet.errors import FormatError
+from cgisnet.io.errors import FormatError
 from cgisnet.scannet import Scan, ScanNetRoot, export_sens, write_frame, write_mesh_ply
 
 TSV = (

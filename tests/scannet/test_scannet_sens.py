@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from cgisnet.errors import FormatError
 from cgisnet.geometry import Intrinsics
+from cgisnet.io.errors import FormatError
 from cgisnet.scannet import SensHeader, SensReader, write_sens
 
 

@@ -121,7 +121,8 @@ def test_cli_rejects_bad_sizes(tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli_main(["synth", "--out", str(tmp_path), "--depth-size", "40by30"])
     assert "320x240" in capsys.readouterr().err
-    assert cli_main(["synth", "--out", str(tmp_path), "--scenes", "0"]) == 2
+    assert cli_main(["synth", "--out", str(tmp_path), "--scenes", "0"]) == 1
+    assert "cgisnet synth: error: need scenes >= 1" in capsys.readouterr().err
 
 
 def test_job_folders():

@@ -10,24 +10,23 @@ import numpy as np
 import pytest
 import torch
 
-from cgisnet.build import BuildConfig, run_build
+from cgisnet.data.inputs import InputConfig
+from cgisnet.io.errors import ConfigError
 from cgisnet.models import KPFCNN, preset
-from cgisnet.models.cgisnet import load_place_describer
-from cgisnet.models.checkpoint import kpconv_config_to_dict
-from cgisnet.train.common import load_checkpoint, save_checkpoint
+from cgisnet.models.checkpoint import config_dict, load_checkpoint, save_checkpoint
+from cgisnet.models.describer import PlaceDescriber, load_place_describer
+from cgisnet.models.place_head import PlaceHeadConfig
+from cgisnet.retrieval.describe import describe_keyframes
+from cgisnet.scannetpr import BuildConfig, run_build
 from cgisnet.train.feature_cache import (
     FP16_DESCRIPTOR_TOLERANCE,
     FeatureCache,
     build_feature_cache,
 )
-from cgisnet.train.place import _tuple_loss, train_place
-from cgisnet.train.place_data import (
-    build_network,
-    descriptors_cached,
-    descriptors_uncached,
-    open_place_data,
-)
-from cgisnet.train.presets_place import PLACE_PRESETS, place_preset
+from cgisnet.train.loop import LoopConfig
+from cgisnet.train.place import train_place, tuple_loss
+from cgisnet.train.place_data import CachedHead, build_network, open_place_data
+from cgisnet.train.presets_place import PRESETS, CacheConfig
 
 # Rescans of every scene in train and val, so the train split has 3 scenes (n* needs 3).
 SPLIT_OF = {
@@ -37,17 +36,22 @@ SPLIT_OF = {
     "scene0001_01": "val",
 }
 TINY = replace(
-    place_preset("demo"),
+    PRESETS["demo"],
     name="tiny",
-    max_points=600,
-    num_clusters=8,
+    input=InputConfig(max_points=600),
+    head=PlaceHeadConfig(num_clusters=8),
     tuples_per_step=2,
     max_tuples_per_epoch=4,
-    epochs=1,
     batch_clouds=4,
-    cache_chunk_keyframes=16,
+    cache=CacheConfig(chunk_keyframes=16),
+    loop=LoopConfig(epochs=1),
 )
-CACHED = replace(TINY, epochs=2, cache_dtype="float32")
+CACHED = replace(TINY, cache=CacheConfig(chunk_keyframes=16, dtype="float32"),
+                 loop=LoopConfig(epochs=2))  # fmt: skip
+
+
+def with_epochs(cfg, epochs):
+    return replace(cfg, loop=replace(cfg.loop, epochs=epochs))
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -71,7 +75,7 @@ def stage1(tmp_path_factory):
     cfg = preset("small", neighbor_limits=(16, 16, 16, 16, 16))
     path = tmp_path_factory.mktemp("stage1") / "best.pt"
     return save_checkpoint(
-        path, {"model": KPFCNN(cfg).state_dict(), "kpconv_config": kpconv_config_to_dict(cfg)}
+        path, {"model": KPFCNN(cfg).state_dict(), "kpconv_config": config_dict(cfg)}
     )
 
 
@@ -90,7 +94,7 @@ def test_encoder_bit_identical_and_same_loss_without_cache(build, stage1, cached
     summary = train_place(
         build,
         tmp_path / "run",
-        replace(CACHED, epochs=1, use_cache=False),
+        replace(with_epochs(CACHED, 1), cache=CacheConfig(enabled=False)),
         stage1,
         device="cpu",
         progress=False,
@@ -110,32 +114,38 @@ def test_encoder_bit_identical_and_same_loss_without_cache(build, stage1, cached
     cached = metrics(cached_run[1])
     assert records[0]["val_recall_at_1"] == cached[0]["val_recall_at_1"]
     assert records[1]["loss"] == pytest.approx(cached[1]["loss"], abs=1e-5)
-    untrained = build_network(CACHED, stage1, open_place_data(build, CACHED)).head.state_dict()
+    untrained = build_network(CACHED, stage1, open_place_data(build, CACHED))[0].head.state_dict()
     assert not all(torch.equal(untrained[k], after["head"][k]) for k in untrained)
 
 
 def test_cached_equals_uncached(build, stage1, tmp_path):
     data = open_place_data(build, TINY)
-    net = build_network(TINY, stage1, data)
+    net, pipeline = build_network(TINY, stage1, data)
     keys = data.cache_keys
     items = [(k, data.paths[k]) for k in keys]
-    reference = descriptors_uncached(net, data.paths, keys, 4)
+    keyframes = [kf for kf in data.manifest.keyframes if kf.id in set(keys)]
+    keyframes.sort(key=lambda kf: keys.index(kf.id))
+    uncached = PlaceDescriber(net, pipeline, "tiny", 4)
+    reference, _ = describe_keyframes(uncached, data.manifest, keyframes, 4, progress=False)
     np.testing.assert_allclose(np.linalg.norm(reference, axis=1), 1.0, atol=1e-5)
     tuples = data.sampler.epoch_tuples(0, limit=6)
     members = [[data.sampler.keys[i] for i in t.members()] for t in tuples]
     row = {k: i for i, k in enumerate(keys)}
     rows = torch.tensor([[row[k] for k in m] for m in members])
-    loss_ref = _tuple_loss(torch.from_numpy(reference), rows, TINY)
+    loss_ref = tuple_loss(torch.from_numpy(reference), rows, TINY)
+    levels = TINY.head.levels
     for dtype, tol in (("float32", 2e-5), ("float16", FP16_DESCRIPTOR_TOLERANCE)):
         folder = build_feature_cache(
-            tmp_path, net, items, TINY.head_levels, data.dataset_id, dtype, 16, 4, progress=False
-        )
+            tmp_path, net, pipeline, items, levels, data.manifest.dataset_id, dtype, 16, 4,
+            progress=False,
+        )  # fmt: skip
         cache = FeatureCache(folder, net.kpconv_cfg.num_levels)
         assert len(cache) == len(keys)
-        got = descriptors_cached(net, cache, keys, 8, "cpu")
+        cached = CachedHead(net, cache, "tiny")
+        got, _ = describe_keyframes(cached, data.manifest, keyframes, 8, progress=False)
         err = float(np.abs(got - reference).max())
         assert err <= tol, (dtype, err)
-        loss = _tuple_loss(torch.from_numpy(got), rows, TINY)
+        loss = tuple_loss(torch.from_numpy(got), rows, TINY)
         torch.testing.assert_close(loss, loss_ref, atol=4 * tol, rtol=0)
         print(
             f"{dtype}: max |Δ descriptor| = {err:.2e}, {cache.disk_bytes() / len(cache) / 1024:.1f} KiB/keyframe"
@@ -144,44 +154,44 @@ def test_cached_equals_uncached(build, stage1, tmp_path):
 
 def test_cache_fingerprint_and_chunk_resume(build, stage1, tmp_path):
     data = open_place_data(build, TINY)
-    net = build_network(TINY, stage1, data)
+    net, pipeline = build_network(TINY, stage1, data)
     items = [(k, data.paths[k]) for k in data.cache_keys]
-    folder = build_feature_cache(
-        tmp_path, net, items, (2, 3, 4), data.dataset_id, "float16", 16, 4, progress=False
-    )
+    dataset_id = data.manifest.dataset_id
+
+    def fill(net, pipeline, items, dataset_id=dataset_id):
+        return build_feature_cache(
+            tmp_path, net, pipeline, items, (2, 3, 4), dataset_id, "float16", 16, 4, progress=False
+        )
+
+    folder = fill(net, pipeline, items)
     chunk0, chunk1 = folder / "chunk_00000_level3.npy", folder / "chunk_00001.json"
     stamp = chunk0.stat().st_mtime_ns
     os.remove(chunk1)
     (folder / "index.json").unlink()
     with pytest.raises(FileNotFoundError):
         FeatureCache(folder, 5)
-    assert (
-        build_feature_cache(
-            tmp_path, net, items, (2, 3, 4), data.dataset_id, "float16", 16, 4, progress=False
-        )
-        == folder
-    )
+    assert fill(net, pipeline, items) == folder
     assert chunk0.stat().st_mtime_ns == stamp and chunk1.is_file()  # only the lost chunk redone
     levels, lengths = FeatureCache(folder, 5).taps(data.cache_keys[:3])
     assert levels[0] is None and levels[2].shape[1] == net.encoder.level_dims[2]
     assert int(lengths[4].sum()) == levels[4].shape[0]
     # another encoder, transform or dataset gets another folder: a stale cache is never read
-    other = build_network(replace(TINY, max_points=500), stage1, data)
+    other_net, other = build_network(replace(TINY, input=InputConfig(max_points=500)), stage1, data)
     with torch.no_grad():
         next(iter(net.encoder.parameters())).add_(1.0)
-    assert len({
+    names = {
         folder.name,
-        build_feature_cache(tmp_path, net, items[:2], (2, 3, 4), data.dataset_id, "float16", 16, 4, progress=False).name,
-        build_feature_cache(tmp_path, other, items[:2], (2, 3, 4), data.dataset_id, "float16", 16, 4, progress=False).name,
-        build_feature_cache(tmp_path, other, items[:2], (2, 3, 4), "another", "float16", 16, 4, progress=False).name,
-    }) == 4  # fmt: skip
+        fill(net, pipeline, items[:2]).name,
+        fill(other_net, other, items[:2]).name,
+        fill(other_net, other, items[:2], "another").name,
+    }
+    assert len(names) == 4
 
 
 def test_exact_resume_and_standalone_checkpoint(build, stage1, cached_run, tmp_path):
     full, full_dir = cached_run
-    train_place(
-        build, tmp_path / "part", replace(CACHED, epochs=1), stage1, device="cpu", progress=False
-    )
+    train_place(build, tmp_path / "part", with_epochs(CACHED, 1), stage1, device="cpu",
+                progress=False)  # fmt: skip
     resumed = train_place(build, tmp_path / "part", CACHED, stage1, device="cpu", progress=False)
     a = load_checkpoint(full_dir / "last.pt")
     b = load_checkpoint(tmp_path / "part" / "last.pt")
@@ -193,29 +203,26 @@ def test_exact_resume_and_standalone_checkpoint(build, stage1, cached_run, tmp_p
         r["loss"] for r in metrics(tmp_path / "part")[1:]
     ]
     assert [r["epoch"] for r in metrics(tmp_path / "part")] == [0, 1, 2]
-    with pytest.raises(ValueError, match="another config"):
-        train_place(
-            build, tmp_path / "part", replace(CACHED, lr=0.5), stage1, device="cpu", progress=False
-        )
+    other = replace(CACHED, optimiser=replace(CACHED.optimiser, lr=0.5))
+    with pytest.raises(ConfigError, match=r"optimiser\.lr"):
+        train_place(build, tmp_path / "part", other, stage1, device="cpu", progress=False)
     # best.pt rebuilds the network alone (no stage-1 file needed)
     best = load_checkpoint(full_dir / "best.pt")
     describer = load_place_describer(full_dir / "best.pt", device="cpu")
     assert describer.name == "tiny" and describer.dim == 256
-    assert (
-        best["best_epoch"] == full["best_epoch"]
-        and best["kpconv_config"]["neighbor_limits"] == [16] * 5
-    )
+    assert best["epoch"] == full["best_epoch"] == best["best"]["epoch"]
+    assert best["kpconv_config"]["neighbor_limits"] == [16] * 5
 
 
 def test_no_semantics_trains_the_encoder(build, tmp_path):
     cfg = replace(
-        PLACE_PRESETS["demo_no_semantics"],
-        max_points=400,
-        num_clusters=8,
+        PRESETS["demo_no_semantics"],
+        input=InputConfig(max_points=400),
+        head=PlaceHeadConfig(num_clusters=8),
         max_tuples_per_epoch=2,
         tuples_per_step=2,
-        epochs=1,
         batch_clouds=4,
+        loop=LoopConfig(epochs=1),
     )
     train_place(build, tmp_path / "ns", cfg, None, device="cpu", progress=False)
     state = load_checkpoint(tmp_path / "ns" / "last.pt")
@@ -227,15 +234,15 @@ def test_no_semantics_trains_the_encoder(build, tmp_path):
     ]
     assert changed and state["train_encoder"]
     assert state["kpconv_config"]["neighbor_limits"] is not None  # calibrated
-    assert load_place_describer(tmp_path / "ns" / "last.pt", device="cpu").train_encoder
-    with pytest.raises(ValueError, match="from scratch"):
+    assert load_place_describer(tmp_path / "ns" / "last.pt", device="cpu").net.train_encoder
+    with pytest.raises(ConfigError, match="from scratch"):
         train_place(build, tmp_path / "ns2", cfg, "stage1.pt", device="cpu", progress=False)
-    with pytest.raises(ValueError, match="stage-1 checkpoint"):
+    with pytest.raises(ConfigError, match="stage-1 checkpoint"):
         train_place(build, tmp_path / "ns3", TINY, None, device="cpu", progress=False)
 
 
 def test_presets_and_cli_help(capsys):
-    assert set(PLACE_PRESETS) >= {
+    assert set(PRESETS) >= {
         "default",
         "no_colour",
         "no_geometry",
@@ -243,21 +250,24 @@ def test_presets_and_cli_help(capsys):
         "fixed_density",
         "demo",
     }
-    assert PLACE_PRESETS["no_geometry"].head_levels == (2, 3, 4)
-    assert (
-        PLACE_PRESETS["fixed_density"].max_points == 4096
-        and not PLACE_PRESETS["fixed_density"].use_colour
-    )
-    assert (
-        not PLACE_PRESETS["no_semantics"].use_cache and PLACE_PRESETS["no_semantics"].train_encoder
-    )
-    d = PLACE_PRESETS["default"]
-    assert (d.lr, d.weight_decay, d.lr_decay, d.num_clusters, d.epochs) == (1e-4, 1e-3, 0.9, 64, 60)
+    assert PRESETS["no_geometry"].head.levels == (2, 3, 4)
+    fixed = PRESETS["fixed_density"]
+    assert fixed.input.max_points == 4096 and not fixed.input.use_colour
+    assert not PRESETS["no_semantics"].cache.enabled and PRESETS["no_semantics"].encoder.train
+    d = PRESETS["default"]
+    opt = d.optimiser
+    assert (opt.lr, opt.weight_decay, opt.lr_decay, d.head.num_clusters, d.loop.epochs) == (
+        1e-4, 1e-3, 0.9, 64, 60,
+    )  # fmt: skip
     from cgisnet.cli import main
 
     with pytest.raises(SystemExit):
         main(["train-place", "--help"])
     assert "--stage1" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["train-place", "--dataset", "d", "--out", "o", "--help-config"])
+    listing = capsys.readouterr().out
+    assert "optimiser.lr (float, default 0.0001)" in listing and "Adam learning rate" in listing
 
 
 def test_ddp_two_cpu_ranks_share_the_epoch(build, stage1, tmp_path):
@@ -269,13 +279,13 @@ def test_ddp_two_cpu_ranks_share_the_epoch(build, stage1, tmp_path):
     cmd = [
         sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
         "-m", "cgisnet.cli", "train-place", "--dataset", str(build),
-        "--out", str(run), "--preset", "demo", "--stage1", str(stage1), "--epochs", "1",
+        "--out", str(run), "--preset", "demo", "--stage1", str(stage1), "--set", "loop.epochs=1",
         "--device", "cpu", "--quiet",
     ]  # fmt: skip
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 0, done.stderr[-3000:]
-    cfg = place_preset("demo")
+    cfg = PRESETS["demo"]
     tuples = open_place_data(build, cfg).sampler.epoch_tuples(1, cfg.max_tuples_per_epoch)
     steps = [
         tuples[i : i + cfg.tuples_per_step] for i in range(0, len(tuples), cfg.tuples_per_step)

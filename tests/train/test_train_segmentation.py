@@ -13,34 +13,41 @@ import numpy as np
 import pytest
 import torch
 
-from cgisnet.build import BuildConfig, run_build
 from cgisnet.data.batch import collate_clouds
-from cgisnet.data.clouds import KeyframeClouds
-from cgisnet.models.checkpoint import load_kpfcnn
-from cgisnet.train.common import load_checkpoint
-from cgisnet.train.loop import epoch_batches
-from cgisnet.train.segmentation import segmentation_preset, train_segmentation
+from cgisnet.data.clouds import SegmentationClouds
+from cgisnet.data.inputs import InputPipeline
+from cgisnet.io.artifacts import Manifest
+from cgisnet.io.config import config_to_dict
+from cgisnet.io.errors import ConfigError
+from cgisnet.models.checkpoint import load_checkpoint, load_kpfcnn
+from cgisnet.scannetpr import BuildConfig, run_build
+from cgisnet.train.batches import epoch_batches
+from cgisnet.train.segmentation import PRESETS, train_segmentation
 from cgisnet.train.segmentation_metrics import chance_levels, iou_metrics, per_class_iou
 
 # The small network on few points, 3 steps of ~2 clouds per epoch: seconds per epoch.
-OVERRIDES = {
-    "epochs": 4,
-    "epoch_steps": 3,
-    "batch_num": 2.0,
-    "max_in_points": 400,
-    "calibration_clouds": 8,
-    "device": "cpu",
-    "num_workers": 0,
-    "seed": 5,
-}
-CFG, NET = segmentation_preset("small", **OVERRIDES)
+_SMALL = PRESETS["small"]
+CFG = replace(
+    _SMALL,
+    network=replace(_SMALL.network, seed=5),
+    input=replace(_SMALL.input, max_points=400, seed=5),
+    batches=replace(_SMALL.batches, epoch_steps=3, batch_num=2.0, calibration_clouds=8),
+    loop=replace(_SMALL.loop, epochs=4, num_workers=0, seed=5),
+)
+EPOCHS = CFG.loop.epochs
+
+
+def with_epochs(cfg, epochs):
+    return replace(cfg, loop=replace(cfg.loop, epochs=epochs))
+
 
 # A training process of its own (so it can be killed with SIGKILL).
 TRAIN_SCRIPT = """
 import json, sys
-from cgisnet.train.segmentation import segmentation_preset, train_segmentation
-cfg, net = segmentation_preset("small", **json.loads(sys.argv[1]))
-train_segmentation(sys.argv[2], sys.argv[3], cfg, net)
+from cgisnet.io.config import config_from_dict
+from cgisnet.train.segmentation import SegmentationConfig, train_segmentation
+cfg = config_from_dict(SegmentationConfig, json.loads(sys.argv[1]))
+train_segmentation(sys.argv[2], sys.argv[3], cfg, "cpu")
 """
 
 
@@ -54,7 +61,7 @@ def build(tiny_world, tmp_path_factory):
 @pytest.fixture(scope="module")
 def full_run(build, tmp_path_factory):
     out = tmp_path_factory.mktemp("seg_full")
-    return out, train_segmentation(build, out, CFG, NET, resume=False)
+    return out, train_segmentation(build, out, CFG, "cpu", resume=False)
 
 
 def read_records(run_dir):
@@ -64,7 +71,7 @@ def read_records(run_dir):
 def assert_same_run(full_dir, resumed_dir):
     """Bit-identical weights, optimiser and scheduler state, and the same metrics log."""
     full, resumed = load_checkpoint(full_dir / "last.pt"), load_checkpoint(resumed_dir / "last.pt")
-    assert full["epoch"] == resumed["epoch"] == CFG.epochs
+    assert full["epoch"] == resumed["epoch"] == EPOCHS
     assert full["model"].keys() == resumed["model"].keys()
     for key, value in full["model"].items():
         assert torch.equal(value, resumed["model"][key]), key
@@ -74,26 +81,27 @@ def assert_same_run(full_dir, resumed_dir):
         assert torch.equal(opt_full[k]["momentum_buffer"], opt_resumed[k]["momentum_buffer"])
     assert full["scheduler"] == resumed["scheduler"]
     records, want = read_records(resumed_dir), read_records(full_dir)
-    assert [r["epoch"] for r in records] == list(range(1, CFG.epochs + 1))
+    assert [r["epoch"] for r in records] == list(range(1, EPOCHS + 1))
     for key in ("val_miou", "train_loss", "val_confusion"):
         assert [r[key] for r in records] == [r[key] for r in want], key
 
 
 def test_stopped_and_resumed_run_ends_with_identical_weights(build, full_run, tmp_path):
     # First half, then a new call resuming from last.pt (global RNG disturbed in between).
-    train_segmentation(build, tmp_path, replace(CFG, epochs=2), NET)
+    train_segmentation(build, tmp_path, with_epochs(CFG, 2), "cpu")
     torch.rand(11)
     np.random.default_rng().random()
     # What a kill between logging an epoch and checkpointing it leaves behind.
     with open(tmp_path / "metrics.jsonl", "a") as f:
         f.write(json.dumps({"epoch": 3, "val_miou": -1.0}) + "\n")
-    summary = train_segmentation(build, tmp_path, CFG, NET)
+    summary = train_segmentation(build, tmp_path, CFG, "cpu")
     assert summary["epochs"] == 4
     assert_same_run(full_run[0], tmp_path)
 
 
 def test_sigkilled_run_resumes_to_identical_weights(build, full_run, tmp_path):
-    args = [sys.executable, "-c", TRAIN_SCRIPT, json.dumps(OVERRIDES), str(build), str(tmp_path)]
+    args = [sys.executable, "-c", TRAIN_SCRIPT, json.dumps(config_to_dict(CFG)), str(build),
+            str(tmp_path)]  # fmt: skip
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
     while proc.poll() is None and not (tmp_path / "last.pt").exists():
@@ -101,26 +109,31 @@ def test_sigkilled_run_resumes_to_identical_weights(build, full_run, tmp_path):
         time.sleep(0.02)
     proc.kill()  # SIGKILL, in epoch 2: epoch 1's checkpoint has just appeared
     proc.wait()
-    assert 1 <= load_checkpoint(tmp_path / "last.pt")["epoch"] < CFG.epochs
-    train_segmentation(build, tmp_path, CFG, NET)
+    assert 1 <= load_checkpoint(tmp_path / "last.pt")["epoch"] < EPOCHS
+    train_segmentation(build, tmp_path, CFG, "cpu")
     assert_same_run(full_run[0], tmp_path)
 
 
 def test_run_writes_checkpoints_plots_and_a_rebuildable_network(build, full_run):
     out, summary = full_run
-    for name in ("last.pt", "best.pt", "metrics.jsonl", "curves.png", "confusion.png"):
+    names = ("last.pt", "best.pt", "metrics.jsonl", "curves.png", "confusion.png", "config.json",
+             "summary.json")  # fmt: skip
+    for name in names:
         assert (out / name).is_file(), name
     assert not list(out.glob(".*tmp*"))
     state = load_checkpoint(out / "last.pt")
     assert {"model", "optimizer", "scheduler", "rng", "epoch", "kpconv_config"} <= state.keys()
-    assert state["train_config"]["lr"] == CFG.lr and state["train_config"]["momentum"] == 0.98
+    assert state["config"]["optimiser"]["lr"] == CFG.optimiser.lr
+    assert state["config"]["optimiser"]["momentum"] == 0.98
     # The calibrated neighbour limits travel in the checkpoint; load_kpfcnn rebuilds the net.
     model, net, _ = load_kpfcnn(out / "last.pt")
     assert (
         net.neighbor_limits is not None and list(net.neighbor_limits) == summary["neighbor_limits"]
     )
     assert summary["max_in_points"] == 400 and summary["epochs"] == 4
-    sample = KeyframeClouds(build, "val", net.in_features_dim, net.first_subsampling_dl_m, 400)[0]
+    manifest = Manifest.read(build)
+    pipeline = InputPipeline(CFG.input, net.first_subsampling_dl_m, manifest.grid_m)
+    sample = SegmentationClouds(manifest, "val", pipeline)[0]
     with torch.no_grad():
         logits = model(collate_clouds([sample], net.pyramid()))
     assert logits.shape == (len(sample.xyz), 20) and torch.isfinite(logits).all()
@@ -129,17 +142,21 @@ def test_run_writes_checkpoints_plots_and_a_rebuildable_network(build, full_run)
     best = max(records, key=lambda r: r["val_miou"])
     assert load_checkpoint(out / "best.pt")["epoch"] == best["epoch"] == summary["best_epoch"]
     lrs = [r["lr"] for r in records]
-    np.testing.assert_allclose(lrs, [CFG.lr * CFG.lr_decay_per_epoch**e for e in range(4)])
+    opt = CFG.optimiser
+    np.testing.assert_allclose(lrs, [opt.lr * opt.lr_decay_per_epoch**e for e in range(4)])
     assert set(records[0]["val_iou"]) >= {"wall", "floor", "otherfurniture"}
     assert summary["chance"]["classes_present"] == records[0]["val_classes_present"]
-    run_config = json.loads((out / "run_config.json").read_text())
+    run_config = json.loads((out / "config.json").read_text())
     assert run_config["calibration"]["neighbor_limits"] == summary["neighbor_limits"]
+    assert run_config["config"] == config_to_dict(CFG)  # re-runnable with --config
+    assert json.loads((out / "summary.json").read_text())["best_epoch"] == summary["best_epoch"]
 
 
 def test_resume_with_other_settings_is_refused(build, full_run):
     out, _ = full_run
-    with pytest.raises(ValueError, match="lr"):
-        train_segmentation(build, out, replace(CFG, lr=0.5, epochs=5), NET)
+    other = replace(with_epochs(CFG, 5), optimiser=replace(CFG.optimiser, lr=0.5))
+    with pytest.raises(ConfigError, match=r"optimiser\.lr"):
+        train_segmentation(build, out, other, "cpu")
 
 
 def test_epoch_batches_are_seeded_and_sharded():
@@ -198,10 +215,10 @@ def test_iou_and_chance_levels_against_loops_and_simulation():
 def test_cli_trains_and_resumes(build, tmp_path):
     from cgisnet.cli import main
 
-    args = ["train-segmentation", "--dataset", str(build), "--out", str(tmp_path),
-            "--epochs", "1", "--epoch-steps", "1", "--device", "cpu", "--seed", "2"]  # fmt: skip
-    assert main(args) == 0
+    args = ["train-segmentation", "--dataset", str(build), "--out", str(tmp_path), "--device",
+            "cpu", "--set", "batches.epoch_steps=1", "--set", "loop.seed=2", "--quiet"]  # fmt: skip
+    assert main([*args, "--set", "loop.epochs=1"]) == 0
     assert load_checkpoint(tmp_path / "last.pt")["epoch"] == 1
-    assert main([*args[:5], "--epochs", "2", *args[7:]]) == 0
+    assert main([*args, "--set", "loop.epochs=2"]) == 0
     assert load_checkpoint(tmp_path / "last.pt")["epoch"] == 2
     assert len((tmp_path / "metrics.jsonl").read_text().splitlines()) == 2

@@ -28,8 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cgisnet.baselines.describer import l2_normalise_rows
-from cgisnet.build.ply import Cloud
+from cgisnet.baselines.normalise import l2_normalise_rows
+from cgisnet.io.cloud import Cloud
+from cgisnet.io.errors import InputError
 
 BLOCKS = ("rgb", "chroma", "brightness", "radius", "axes")
 
@@ -139,7 +140,7 @@ def histogram_descriptor(cloud: Cloud, cfg: HistogramConfig) -> np.ndarray:
     """The (dim,) float64 unit descriptor of one cloud."""
     xyz, rgb = np.asarray(cloud.xyz), np.asarray(cloud.rgb)
     if len(xyz) == 0:
-        raise ValueError("the histogram descriptor needs at least one point, got an empty cloud")
+        raise InputError("the histogram descriptor needs at least one point, got an empty cloud")
     if xyz.shape != (len(xyz), 3) or rgb.shape != xyz.shape:
         raise ValueError(f"cloud arrays disagree: xyz {xyz.shape}, rgb {rgb.shape}")
     blocks = colour_blocks(rgb, cfg) + geometry_blocks(xyz, cfg)
@@ -164,9 +165,9 @@ class HistogramDescriptor:
         for row, cloud in enumerate(clouds):  # per cloud; the work inside is vectorised
             try:
                 out[row] = histogram_descriptor(cloud, self.cfg)
-            except ValueError as exc:
+            except InputError as exc:
                 where = f" {keys[row]!r}" if keys is not None else f" {row}"
-                raise ValueError(f"cloud{where}: {exc}") from exc
+                raise InputError(f"cloud{where}: {exc}") from exc
         return out
 
     def config(self) -> dict:

@@ -9,14 +9,14 @@ its Recall@K is what a method that knows nothing achieves on the same database a
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from cgisnet.baselines.describer import l2_normalise_rows
-from cgisnet.build.ply import Cloud
+from cgisnet.baselines.normalise import l2_normalise_rows
+from cgisnet.io.cloud import Cloud
+from cgisnet.io.hashing import key_seed
 
 
 @dataclass(frozen=True)
@@ -31,12 +31,6 @@ class RandomConfig:
     def __post_init__(self) -> None:
         if self.dim < 1:
             raise ValueError(f"dim must be >= 1, got {self.dim}")
-
-
-def key_seed(key: str, seed: int) -> int:
-    """A 64-bit seed from (seed, key), stable across processes and Python versions (no hash())."""
-    digest = hashlib.blake2b(f"{seed}\x00{key}".encode(), digest_size=8).digest()
-    return int.from_bytes(digest, "little")
 
 
 class RandomDescriptor:

@@ -175,13 +175,11 @@ def collate_clouds(
     )
 
 
-class KPConvCollate:
-    """Picklable `collate_fn` for a DataLoader: the pyramid is computed in the worker processes.
-
-    With `cfg.random_grid_rotation`, each call draws its seed from torch's RNG, which DataLoader
-    seeds per worker from its own generator — runs are reproducible given `torch.manual_seed` (or
-    the loader's `generator`). Without it the collate is deterministic.
-    """
+class Collate:
+    """Picklable `collate_fn` (the pyramid is computed in the DataLoader workers): `collate_clouds`
+    with the pooling-grid rotations drawn from the samples' own seeds (their `seed` field), so a
+    batch depends only on what it holds, whichever worker builds it. Without
+    `random_grid_rotation` it is deterministic and the seeds are not read."""
 
     def __init__(self, cfg: PyramidConfig) -> None:
         self.cfg = cfg
@@ -189,5 +187,5 @@ class KPConvCollate:
     def __call__(self, items: Sequence[Any]) -> KPConvBatch:
         rng = None
         if self.cfg.random_grid_rotation:
-            rng = np.random.default_rng(int(torch.randint(0, 2**62, ()).item()))
+            rng = np.random.default_rng([int(s.seed) for s in items])
         return collate_clouds(items, self.cfg, rng)

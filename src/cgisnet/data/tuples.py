@@ -34,11 +34,12 @@ from __future__ import annotations
 import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from cgisnet.errors import FormatError
+from cgisnet.io.artifacts import PlaceTuples
+from cgisnet.io.errors import InputError
+from cgisnet.io.layout import keyframe_id
 
 log = logging.getLogger(__name__)
 
@@ -101,16 +102,11 @@ class TupleSampler:
 
     def __init__(
         self,
-        tuples_doc: Mapping,
+        tuples: PlaceTuples,
         cfg: TupleConfig = TupleConfig(),
         num_points: Mapping[str, int] | None = None,
-        source: str | Path = "tuples.json",
     ) -> None:
         self.cfg = cfg
-        scans = tuples_doc.get("scans")
-        order = tuples_doc.get("scan_order", list(scans or {}))
-        if not isinstance(scans, Mapping):
-            raise FormatError(source, "scans", "an object {scan: {scene, frames, positives, ...}}")
         keys: list[str] = []
         scan_of: list[int] = []
         positives: list[np.ndarray] = []
@@ -118,39 +114,15 @@ class TupleSampler:
         scenes: list[str] = []
         self.scan_ids: list[str] = []
         self.scan_members: list[np.ndarray] = []
-        for s_idx, scan in enumerate(order):
-            entry = scans.get(scan)
-            if not isinstance(entry, Mapping):
-                raise FormatError(source, f"scans.{scan}", "an object")
-            frames = entry.get("frames", [])
-            pos, neg = entry.get("positives"), entry.get("negatives")
-            if (
-                not isinstance(pos, list)
-                or not isinstance(neg, list)
-                or not (len(pos) == len(neg) == len(frames))
-            ):
-                raise FormatError(
-                    source,
-                    f"scans.{scan}.positives/negatives",
-                    f"one list per frame ({len(frames)})",
-                    f"{len(pos or [])} / {len(neg or [])}",
-                )
+        for s_idx, (scan, entry) in enumerate(tuples.scans.items()):
             base = len(keys)
-            flat = np.fromiter((int(j) for lst in (*pos, *neg) for j in lst), np.int64)
-            if len(flat) and (flat.min() < 0 or flat.max() >= len(frames)):
-                raise FormatError(
-                    source,
-                    f"scans.{scan}.positives/negatives",
-                    f"keyframe indices in [0, {len(frames)})",
-                    f"{int(flat.min())}..{int(flat.max())}",
-                )
-            keys += [f"{scan}/{int(f)}" for f in frames]
-            scan_of += [s_idx] * len(frames)
-            positives += [base + np.asarray(p, np.int64) for p in pos]
-            negatives += [base + np.asarray(n, np.int64) for n in neg]
-            scenes.append(str(entry.get("scene", scan)))
-            self.scan_ids.append(str(scan))
-            self.scan_members.append(np.arange(base, base + len(frames), dtype=np.int64))
+            keys += [keyframe_id(scan, f) for f in entry.frames]
+            scan_of += [s_idx] * len(entry.frames)
+            positives += [base + np.asarray(p, np.int64) for p in entry.positives]
+            negatives += [base + np.asarray(n, np.int64) for n in entry.negatives]
+            scenes.append(entry.scene)
+            self.scan_ids.append(scan)
+            self.scan_members.append(np.arange(base, base + len(entry.frames), dtype=np.int64))
         self.keys = keys
         self.scan_of = np.asarray(scan_of, np.int64)
         scene_names = sorted(set(scenes))
@@ -165,8 +137,8 @@ class TupleSampler:
         self.skipped = {"fewer_positives": int((~has_pos).sum())}
         """Anchors left out of every epoch, by reason."""
         if len(self.anchors) == 0:
-            raise ValueError(
-                f"{source}: no keyframe has {cfg.num_positives} positives; nothing to train on"
+            raise InputError(
+                f"{tuples.path}: no keyframe has {cfg.num_positives} positives; nothing to train on"
             )
         log.info(
             "tuples: %d anchors of %d keyframes (%d skipped: fewer than %d positives), %d scenes",
@@ -192,7 +164,7 @@ class TupleSampler:
     def _check_scenes(self) -> None:
         need = 3 if self.cfg.other_negative == "intended" else 2
         if len(self.scene_names) < need:
-            raise ValueError(
+            raise InputError(
                 f"the split has {len(self.scene_names)} scene(s); cross-scene negatives"
                 + (" and the intended other negative" if need == 3 else "")
                 + f" need at least {need}"

@@ -11,7 +11,7 @@ in, `NetVLAD.level_sums`) and added, which equals NetVLAD of the concatenation (
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import nn
@@ -25,8 +25,9 @@ class PlaceHeadConfig:
 
     levels: tuple[int, ...] = (0, 1, 2, 3, 4)
     """Encoder levels whose taps feed the head (0 = finest); the paper's 'w/o geometry' is (2, 3, 4)."""
-    level_dims: tuple[int, ...] = (64, 128, 256, 512, 1024)
-    """Channel width of every encoder tap, indexed by level."""
+    level_dims: tuple[int, ...] | None = None
+    """Channel width of every encoder tap, indexed by level; None in a training config, where it
+    is the encoder's (`with_level_dims`)."""
     num_clusters: int = 64
     """NetVLAD clusters K."""
     out_dim: int = 256
@@ -37,7 +38,16 @@ class PlaceHeadConfig:
     @property
     def width(self) -> int:
         """Common width = the widest of the chosen levels."""
+        if self.level_dims is None:
+            raise ValueError("PlaceHeadConfig.level_dims is not set (use with_level_dims)")
         return max(self.level_dims[lvl] for lvl in self.levels)
+
+    def with_level_dims(self, level_dims: Sequence[int]) -> PlaceHeadConfig:
+        """This config for an encoder whose taps have these widths (checks the levels exist)."""
+        bad = [lvl for lvl in self.levels if not 0 <= lvl < len(level_dims)]
+        if bad:
+            raise ValueError(f"head levels {bad} do not exist (the encoder has {len(level_dims)})")
+        return replace(self, level_dims=tuple(int(d) for d in level_dims))
 
 
 class LevelProjection(nn.Module):
@@ -60,7 +70,7 @@ class LevelProjection(nn.Module):
 class PlaceHead(nn.Module):
     """Level taps `[(N_l, C_l)]` + per-level lengths `[(B,)]` -> unit descriptors (B, out_dim)."""
 
-    def __init__(self, cfg: PlaceHeadConfig = PlaceHeadConfig()) -> None:
+    def __init__(self, cfg: PlaceHeadConfig) -> None:
         super().__init__()
         self.cfg = cfg
         width = cfg.width

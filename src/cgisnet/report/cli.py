@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.atomic import atomic_write_bytes
+from cgisnet.io.atomic import atomic_write_bytes
+from cgisnet.io.errors import ConfigError
 from cgisnet.report.figures import RetrievalPair, top1_figure
 from cgisnet.report.html import cloud_path, write_query_page
 from cgisnet.report.plots import plot_recall_at_k
@@ -91,23 +92,40 @@ def pick_pairs(results: dict, per_kind: int, data_root: Path | None = None) -> l
     return pairs
 
 
-def run(args: argparse.Namespace) -> int:
-    runs = [read_results(p) for p in args.results]
-    out: Path = args.out
+def write_report(
+    results_paths: list[Path],
+    out: Path,
+    data_root: Path | None = None,
+    figure_pairs: int = 3,
+    thumbnail_limit: int | None = None,
+    thumb_px: int = 96,
+) -> Path:
+    """`cgisnet report`: the tables, plots, figures and query pages of some results.json files
+    into `out`; returns the path of `report.md`."""
+    runs = [read_results(p) for p in results_paths]
     out.mkdir(parents=True, exist_ok=True)
     plot_recall_at_k(runs, out / "recall_at_k.png")
     figures = ["recall_at_k.png"]
     taken: set[str] = set()
     for r in runs:
         name = run_name(r, taken)
-        pairs = pick_pairs(r, args.figure_pairs, args.data_root)
+        pairs = pick_pairs(r, figure_pairs, data_root)
         if pairs:
             top1_figure(pairs, out / name / "top1.png", title=f"{r['method']}: top-1 retrievals")
             figures.append(f"{name}/top1.png")
         else:
             log.warning("%s: no readable clouds, so no top-1 figure (try --data-root)", name)
-        page = write_query_page(r, out / name, args.data_root, args.thumb_px, args.thumbnail_limit)
+        page = write_query_page(r, out / name, data_root, thumb_px, thumbnail_limit)
         log.info("%s: query page %s", name, page)
-    atomic_write_bytes(out / "report.md", markdown_report(runs, figures).encode("utf-8"))
+    report = out / "report.md"
+    atomic_write_bytes(report, markdown_report(runs, figures).encode("utf-8"))
     log.info("report of %d run(s) written to %s", len(runs), out)
+    return report
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.figure_pairs < 0 or args.thumb_px < 8:
+        raise ConfigError("--figure-pairs must be >= 0 and --thumb-px >= 8")
+    write_report(args.results, args.out, args.data_root, args.figure_pairs,
+                 args.thumbnail_limit, args.thumb_px)  # fmt: skip
     return 0

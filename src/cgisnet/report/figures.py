@@ -21,8 +21,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from PIL import Image
 
-from cgisnet.atomic import atomic_save_png
-from cgisnet.build.ply import read_cloud_ply
+from cgisnet.io.atomic import atomic_save_png
+from cgisnet.io.cloud import read_cloud_ply
 
 log = logging.getLogger(__name__)
 

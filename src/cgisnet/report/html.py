@@ -14,7 +14,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from cgisnet.atomic import atomic_write_bytes
+from cgisnet.io.atomic import atomic_write_bytes
 from cgisnet.report.figures import write_thumbnail
 
 log = logging.getLogger(__name__)

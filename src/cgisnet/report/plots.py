@@ -9,7 +9,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
-from cgisnet.atomic import atomic_save_png
+from cgisnet.io.atomic import atomic_save_png
 from cgisnet.report.table import PAPER_TABLE_I, dataset_label, paper_key
 
 

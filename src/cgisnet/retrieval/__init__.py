@@ -1,9 +1,11 @@
 """Retrieval: the place database (faiss), the paper's evaluation protocol, `results.json`.
 
 - `database.PlaceDatabase` — build / add / search / save / load (the only faiss user).
-- `protocol` — greedy 3 m database, true matches, Recall@K, `evaluate_retrieval` (pure numpy).
-- `evaluate.evaluate_descriptors` — descriptors of a split → the results document.
-- `extract` / `recognizer` — descriptors of a split; `PlaceRecognizer` (describe + query a database).
+- `describer` — the `Describer` contract and `load_describer(--method)`.
+- `describe` — the one descriptor loop over a split's keyframes.
+- `protocol` — Recall@K against the builder's true matches, `evaluate_retrieval` (pure numpy).
+- `evaluate` — descriptors of a split → the results document (`evaluate_split`: the whole step).
+- `extract` / `recognizer` — saved descriptors; `PlaceRecognizer` (describe + query a database).
 - `results` — the `results.json` layout, writer and validating reader.
 
 Names are imported lazily, so reading results (e.g. for a report) does not load faiss.
@@ -15,18 +17,19 @@ import importlib
 
 _EXPORTS = {
     "PlaceDatabase": "cgisnet.retrieval.database",
+    "Describer": "cgisnet.retrieval.describer",
+    "load_describer": "cgisnet.retrieval.describer",
+    "describe_keyframes": "cgisnet.retrieval.describe",
     "ProtocolConfig": "cgisnet.retrieval.evaluate",
     "evaluate_descriptors": "cgisnet.retrieval.evaluate",
+    "evaluate_split": "cgisnet.retrieval.evaluate",
     "KeyframeTable": "cgisnet.retrieval.protocol",
-    "greedy_database": "cgisnet.retrieval.protocol",
-    "split_database_queries": "cgisnet.retrieval.protocol",
-    "true_matches": "cgisnet.retrieval.protocol",
     "recall_at_k": "cgisnet.retrieval.protocol",
     "evaluate_retrieval": "cgisnet.retrieval.protocol",
     "exact_search": "cgisnet.retrieval.protocol",
     "PlaceRecognizer": "cgisnet.retrieval.recognizer",
     "Match": "cgisnet.retrieval.recognizer",
-    "extract_descriptors": "cgisnet.retrieval.extract",
+    "extract_split": "cgisnet.retrieval.extract",
     "make_results": "cgisnet.retrieval.results",
     "write_results": "cgisnet.retrieval.results",
     "read_results": "cgisnet.retrieval.results",

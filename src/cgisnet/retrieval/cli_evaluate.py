@@ -4,23 +4,48 @@
     cgisnet evaluate --dataset BUILD --split test --descriptors test.npz --out results.json
 
 The database is the builder's `eval/<split>.json` list (the greedy per-scan 3 m rule, SPEC F.1),
-every other keyframe of the split is a query, a retrieval is correct iff from the query's scan with
-centroids < 3 m apart (thresholds as the eval file records them). Recall@K for K = 1, 2, 3, 5, 10,
-25, per-scene recall, top-1 statistics, timing and peak memory are computed by
-`retrieval.evaluate.evaluate_descriptors` and written by `retrieval.results.write_results`.
+every other keyframe of the split is a query, a retrieval is correct iff it is one of the query's
+true matches there (same scan, centroids < 3 m). Recall@K for K = 1, 2, 3, 5, 10, 25, per-scene
+recall, top-1 statistics, timing and peak memory (`retrieval.evaluate`, `retrieval.results`).
 """
 
 from __future__ import annotations
 
 import argparse
-import logging
-import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from cgisnet.errors import FormatError
-from cgisnet.retrieval.cli_extract import add_method_arguments
+from cgisnet.io.config import add_config_arguments, config_from_args
+from cgisnet.io.errors import ConfigError
+from cgisnet.retrieval.evaluate import ProtocolConfig
 
-log = logging.getLogger(__name__)
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """What `cgisnet evaluate` (and `extract`, `query`) may be configured with."""
+
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+    """Recall ranks, the faiss index and its search parameters."""
+    batch_size: int = 16
+    """Clouds read and handed to the describer at a time."""
+
+    def __post_init__(self) -> None:
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+
+
+PRESETS = {"default": EvaluateConfig()}
+
+
+def add_method_arguments(parser: argparse.ArgumentParser, required: bool = True) -> None:
+    """--method, --device, --no-progress (shared by extract, evaluate and query)."""
+    parser.add_argument(
+        "--method",
+        required=required,
+        help="'random', 'histogram' or the path of a stage-2 checkpoint",
+    )
+    parser.add_argument("--device", default="auto", help="cpu, cuda, cuda:N or auto (checkpoints)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,8 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="reuse descriptors saved by `cgisnet extract` instead of describing (then --method "
         "is optional)",
     )
-    parser.add_argument("--factory", default="Flat", help="faiss index factory (default Flat)")
     parser.add_argument("--name", help="method name in results.json (default: the describer's)")
+    add_config_arguments(parser, PRESETS, "default")
 
 
 def summary_line(results: dict, path: Path) -> str:
@@ -52,59 +77,30 @@ def summary_line(results: dict, path: Path) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cgisnet.baselines.describer import is_checkpoint_spec, load_describer
-    from cgisnet.retrieval.evaluate import ProtocolConfig, evaluate_descriptors
-    from cgisnet.retrieval.extract import (
-        DatasetError,
-        aligned_to,
-        describe_batches,
-        eval_ground_truth,
-        load_descriptors,
-        open_split,
-    )
-    from cgisnet.retrieval.results import write_results
+    from cgisnet.retrieval.describer import is_checkpoint_spec, load_describer
+    from cgisnet.retrieval.evaluate import EvaluationSplit, evaluate_split
+    from cgisnet.retrieval.extract import aligned_to, load_descriptors
 
+    cfg = config_from_args(args, EvaluateConfig, PRESETS)
     if args.method is None and args.descriptors is None:
-        print("cgisnet evaluate: error: give --method or --descriptors", file=sys.stderr)
-        return 2
-    try:
-        build = open_split(args.dataset, args.split)
-        truth = eval_ground_truth(build)
-        if args.descriptors is not None:
-            saved = load_descriptors(args.descriptors)
-            x = aligned_to(saved, build.keys, args.descriptors)
-            seconds = saved.seconds_per_cloud * len(x)
-            name, config = saved.method, dict(saved.config)
-            spec = config.get("method_spec", args.method)
-            config["descriptors"] = str(args.descriptors)
-        else:
-            describer = load_describer(args.method, args.device)
-            x, seconds = describe_batches(describer, build, args.batch_size, not args.no_progress)
-            name, spec = describer.name, str(args.method)
-            config = {"describer": describer.config(), "method_spec": spec}
-        cfg = ProtocolConfig(
-            database_m=float(truth.get("database_m", 3.0)),
-            success_m=float(truth.get("success_m", 3.0)),
-            factory=args.factory,
-        )
-        config["build"] = {
-            "config": build.manifest.get("config"),
-            "config_hash": build.manifest.get("config_hash"),
-        }
-        results = evaluate_descriptors(
-            x,
-            build.keyframes,
-            method=args.name or name,
-            dataset={"root": build.root.resolve().as_posix(), "split": args.split},
-            cfg=cfg,
-            descriptor_seconds=seconds,
-            database_ids=truth["database"],
-            checkpoint=spec if spec is not None and is_checkpoint_spec(spec) else None,
-            config=config,
-        )
-        write_results(args.out, results)
-    except (DatasetError, FormatError, FileNotFoundError, RuntimeError, ValueError) as exc:
-        print(f"cgisnet evaluate: error: {exc}", file=sys.stderr)
-        return 1
+        raise ConfigError("give --method or --descriptors")
+    if args.descriptors is not None:
+        split = EvaluationSplit.open(args.dataset, args.split)
+        saved = load_descriptors(args.descriptors)
+        x = aligned_to(saved, [kf.id for kf in split.keyframes], args.descriptors)
+        config = {**saved.config, "descriptors": str(args.descriptors)}
+        spec = config.get("method_spec", args.method)
+        checkpoint = spec if spec and is_checkpoint_spec(spec) else None
+        seconds = saved.seconds_per_cloud * len(x)
+        name = args.name or saved.method
+        results = split.evaluate(x, seconds, name, args.out, cfg.protocol, config, checkpoint)
+    else:
+        describer = load_describer(args.method, args.device)
+        spec = str(args.method)
+        results = evaluate_split(
+            args.dataset, args.split, describer, args.out, cfg.protocol, cfg.batch_size,
+            name=args.name, config={"method_spec": spec},
+            checkpoint=spec if is_checkpoint_spec(spec) else None, progress=not args.no_progress,
+        )  # fmt: skip
     print(summary_line(results, args.out))
     return 0

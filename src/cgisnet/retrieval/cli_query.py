@@ -14,14 +14,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from cgisnet.build.config import BuildConfig
-from cgisnet.build.ply import Cloud
-from cgisnet.errors import FormatError
+from cgisnet.io.cloud import Cloud
+from cgisnet.io.config import add_config_arguments, config_from_args
+from cgisnet.io.errors import ConfigError, InputError
+from cgisnet.scannetpr.config import BuildConfig
 
 log = logging.getLogger(__name__)
 
@@ -61,52 +61,30 @@ def parse_frames(text: str) -> tuple[int, int | None, int]:
 def scan_frame_clouds(
     scan_dir: str | Path, frames: tuple[int, int | None, int], cfg: BuildConfig | None = None
 ) -> tuple[list[QueryCloud], dict[str, int]]:
-    """The keyframe-style clouds of a scan's frames in range(start, stop, step) that exist.
-
-    Returns the clouds and the count of skipped frames by reason. `cfg` = BuildConfig defaults.
-    """
-    from cgisnet.build.crop import crop_frame
-    from cgisnet.geometry import is_valid_pose
-    from cgisnet.scannet import Scan
+    """The keyframe-style clouds of a scan's frames in range(start, stop, step) that exist, cut
+    exactly as the builder cuts keyframes (`scannetpr.frames`). Returns the clouds and the count
+    of skipped frames by reason. `cfg` = BuildConfig defaults."""
+    from cgisnet.scannetpr.frames import ScanFrames, stored_cloud
 
     cfg = BuildConfig() if cfg is None else cfg
-    scan = Scan(scan_dir)
+    scan = ScanFrames.open(scan_dir, cfg)
     start, stop, step = frames
-    ids = [i for i in scan.frame_ids() if i >= start and (stop is None or i < stop)]
+    ids = [i for i in sorted(scan.poses) if i >= start and (stop is None or i < stop)]
     ids = [i for i in ids if (i - start) % step == 0]
     if not ids:
-        raise ValueError(f"{scan_dir}: no frames in {start}:{stop if stop is not None else ''}")
-    recon = scan.reconstruction(cfg.reconstruction)
-    labels = np.zeros(len(recon.xyz), np.int32) if recon.nyu40 is None else recon.nyu40
-    labels = np.asarray(labels, np.int32)
-    camera = scan.depth_intrinsics
+        raise InputError(f"{scan_dir}: no frames in {start}:{stop if stop is not None else ''}")
+    scan_id = scan.scan.scan_id
     out: list[QueryCloud] = []
     skipped: dict[str, int] = {}
     for i in ids:  # one frame's crop at a time: each is a vectorised pass over the reconstruction
-        try:
-            frame = scan.frame(i)
-        except (FormatError, OSError, ValueError) as exc:
-            log.warning("%s frame %d skipped: %s", scan.scan_id, i, exc)
-            skipped["corrupt_frame"] = skipped.get("corrupt_frame", 0) + 1
+        cut = scan.cut(i)
+        if cut.cloud is None:
+            skipped[cut.skip] = skipped.get(cut.skip, 0) + 1
             continue
-        if not is_valid_pose(frame.pose):
-            skipped["invalid_pose"] = skipped.get("invalid_pose", 0) + 1
-            continue
-        depth = frame.depth_m
-        intr = (
-            camera
-            if depth.shape == (camera.height, camera.width)
-            else camera.scaled(*depth.shape[::-1])
-        )
-        crop = crop_frame(recon.xyz, recon.rgb, labels, frame.pose, depth, intr, cfg)
-        if crop is None:
-            skipped["empty_crop"] = skipped.get("empty_crop", 0) + 1
-            continue
-        xyz = (crop.points_camera.astype(np.float64) - crop.centroid_camera).astype(np.float32)
-        cloud = Cloud(xyz=xyz, rgb=crop.rgb, label=crop.label, centroid_camera=crop.centroid_camera)
-        out.append(QueryCloud(f"{scan.scan_id}/{i}", cloud, scan.scan_id, crop.centroid_world))
+        key = f"{scan_id}/{i}"
+        out.append(QueryCloud(key, stored_cloud(cut.cloud), scan_id, cut.cloud.centroid_world))
     for reason, count in skipped.items():
-        log.warning("%s: %d frame(s) skipped (%s)", scan.scan_id, count, reason)
+        log.warning("%s: %d frame(s) skipped (%s)", scan_id, count, reason)
     return out, skipped
 
 
@@ -149,7 +127,7 @@ def format_matches(query: QueryCloud, matches: list) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from cgisnet.retrieval.cli_extract import add_method_arguments
+    from cgisnet.retrieval.cli_evaluate import PRESETS, add_method_arguments
 
     parser.add_argument("--database", type=Path, required=True, help="place database folder")
     add_method_arguments(parser)
@@ -162,38 +140,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--build-config", type=Path, help="crop settings from a build's config.json"
     )
     parser.add_argument("-k", type=int, default=5, help="places per query (default 5)")
+    add_config_arguments(parser, PRESETS, "default")
 
 
 def _crop_config(args: argparse.Namespace) -> BuildConfig:
     if args.build_config is None:
         return BuildConfig(crop=args.crop)
-    from cgisnet.build.artifacts import read_json
+    from cgisnet.io.config import resolve_config
 
-    return BuildConfig.from_dict(read_json(args.build_config)["config"])
+    return resolve_config(BuildConfig, BuildConfig(), args.build_config)
 
 
 def run(args: argparse.Namespace) -> int:
-    from cgisnet.build.ply import read_cloud_ply
+    from cgisnet.io.cloud import read_cloud_ply
+    from cgisnet.retrieval.cli_evaluate import PRESETS, EvaluateConfig
     from cgisnet.retrieval.recognizer import PlaceRecognizer
 
+    cfg = config_from_args(args, EvaluateConfig, PRESETS)
     if args.scan is not None and args.frames is None:
-        print("cgisnet query: error: --scan needs --frames START:STOP[:STEP]", file=sys.stderr)
-        return 2
-    try:
-        recognizer = PlaceRecognizer.from_paths(args.method, args.database, args.device)
-        if args.cloud is not None:
-            queries = [QueryCloud(str(p), read_cloud_ply(p)) for p in args.cloud]
-        else:
-            queries, _ = scan_frame_clouds(args.scan, args.frames, _crop_config(args))
-            if not queries:
-                raise ValueError(f"{args.scan}: no usable frame in the range")
-        tables = []
-        for start in range(0, len(queries), args.batch_size):
-            batch = queries[start : start + args.batch_size]
-            found = recognizer.query([q.cloud for q in batch], args.k, [q.key for q in batch])
-            tables += [format_matches(q, m) for q, m in zip(batch, found, strict=True)]
-    except (FormatError, FileNotFoundError, KeyError, RuntimeError, ValueError) as exc:
-        print(f"cgisnet query: error: {exc}", file=sys.stderr)
-        return 1
+        raise ConfigError("--scan needs --frames START:STOP[:STEP]")
+    if args.k < 1:
+        raise ConfigError(f"-k must be >= 1, got {args.k}")
+    recognizer = PlaceRecognizer.from_paths(args.method, args.database, args.device)
+    if args.cloud is not None:
+        queries = [QueryCloud(str(p), read_cloud_ply(p)) for p in args.cloud]
+    else:
+        queries, _ = scan_frame_clouds(args.scan, args.frames, _crop_config(args))
+        if not queries:
+            raise InputError(f"{args.scan}: no usable frame in the range")
+    tables = []
+    for start in range(0, len(queries), cfg.batch_size):
+        batch = queries[start : start + cfg.batch_size]
+        found = recognizer.query([q.cloud for q in batch], args.k, [q.key for q in batch])
+        tables += [format_matches(q, m) for q, m in zip(batch, found, strict=True)]
     print("\n\n".join(tables))
     return 0

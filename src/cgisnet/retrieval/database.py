@@ -25,8 +25,9 @@ from pathlib import Path
 import faiss
 import numpy as np
 
-from cgisnet.errors import FormatError
-from cgisnet.retrieval.atomic_folder import fsync_path, replace_folder, resolve_folder
+from cgisnet.io.atomic_folder import fsync_path, replace_folder, resolve_folder
+from cgisnet.io.errors import FormatError
+from cgisnet.io.hashing import file_sha256
 from cgisnet.retrieval.database_files import (
     DATABASE_FORMAT,
     INDEX_NAME,
@@ -37,7 +38,6 @@ from cgisnet.retrieval.database_files import (
     parse_metadata,
     read_checked,
     read_manifest,
-    sha256_file,
 )
 
 log = logging.getLogger(__name__)
@@ -203,7 +203,7 @@ class PlaceDatabase:
                 os.fsync(f.fileno())
             manifest = self.manifest()
             manifest["files"] = {
-                name: {"sha256": sha256_file(tmp / name), "bytes": (tmp / name).stat().st_size}
+                name: {"sha256": file_sha256(tmp / name), "bytes": (tmp / name).stat().st_size}
                 for name in (INDEX_NAME, METADATA_NAME)
             }
             with open(tmp / MANIFEST_NAME, "w", encoding="utf-8") as f:

@@ -16,24 +16,14 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from cgisnet.errors import FormatError
+from cgisnet.io.errors import FormatError
+from cgisnet.io.jsonio import to_jsonable
 
 DATABASE_FORMAT = "cgisnet.place_database/1"
 MANIFEST_NAME = "database.json"
 INDEX_NAME = "index.faiss"
 METADATA_NAME = "metadata.jsonl"
 METRIC_NAMES = ("ip", "l2")
-
-
-def sha256_file(path: Path) -> str:
-    """Hex sha256 of a file, read in 1 MiB blocks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def metadata_records(
@@ -43,30 +33,15 @@ def metadata_records(
     if metadata is None:
         return [{} for _ in range(n)]
     if isinstance(metadata, Mapping):
-        columns = {str(k): plain_json(v) for k, v in metadata.items()}
+        columns = {str(k): to_jsonable(v) for k, v in metadata.items()}
         lengths = {k: len(v) for k, v in columns.items()}
         if any(length != n for length in lengths.values()):
             raise ValueError(f"metadata columns must have {n} entries each, got {lengths}")
         return [{k: columns[k][i] for k in columns} for i in range(n)]
-    records = [plain_json(dict(m)) for m in metadata]
+    records = [to_jsonable(dict(m)) for m in metadata]
     if len(records) != n:
         raise ValueError(f"{n} descriptors but {len(records)} metadata records")
     return records
-
-
-def plain_json(obj: Any) -> Any:
-    """Numpy arrays/scalars and paths inside metadata to plain JSON types."""
-    if isinstance(obj, Mapping):
-        return {str(k): plain_json(v) for k, v in obj.items()}
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, list | tuple):
-        return [plain_json(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return obj.as_posix()
-    return obj
 
 
 def is_complete(folder: Path) -> bool:

@@ -1,8 +1,9 @@
 """From descriptors of a split's keyframes to `results.json` (the numbers of `cgisnet evaluate`).
 
-The caller (the evaluate command) computes one descriptor per keyframe and times it; this module
-applies the protocol: the greedy 3 m database (or the builder's list of database ids), a
-`PlaceDatabase` over it, every other keyframe as a query, and `protocol.evaluate_retrieval`.
+`evaluate_descriptors` applies the protocol to one descriptor per keyframe: the builder's database
+(`eval/<split>.json`: the greedy 3 m rule), a `PlaceDatabase` over it, every other keyframe as a
+query, correct = one of the query's true matches (same scan, < 3 m), `protocol.evaluate_retrieval`.
+`evaluate_split` is the whole step: describe (or read saved descriptors), evaluate, write.
 """
 
 from __future__ import annotations
@@ -10,20 +11,19 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from cgisnet.io.artifacts import GroundTruth, Keyframe, Manifest
+from cgisnet.io.errors import InputError
 from cgisnet.retrieval.database import PlaceDatabase
-from cgisnet.retrieval.protocol import (
-    DEFAULT_KS,
-    KeyframeTable,
-    evaluate_retrieval,
-    split_database_queries,
-)
-from cgisnet.retrieval.results import make_results
+from cgisnet.retrieval.describe import describe_keyframes
+from cgisnet.retrieval.describer import Describer
+from cgisnet.retrieval.protocol import DEFAULT_KS, KeyframeTable, evaluate_retrieval
+from cgisnet.retrieval.results import make_results, write_results
 
 log = logging.getLogger(__name__)
 
@@ -34,10 +34,6 @@ class ProtocolConfig:
 
     ks: tuple[int, ...] = DEFAULT_KS
     """Ranks K at which Recall@K is reported (the paper reports 1, 2, 3)."""
-    database_m: float = 3.0
-    """Greedy database rule: a keyframe joins iff >= this far from every entry of its scan."""
-    success_m: float = 3.0
-    """A retrieval is correct iff from the query's scan and its centroid is closer than this."""
     factory: str = "Flat"
     """faiss index factory string of the place database ("Flat" = exact search)."""
     metric: str = "l2"
@@ -47,61 +43,69 @@ class ProtocolConfig:
     store_k: int = 10
     """How many ranked results per query are kept in results.json (for the report pages)."""
 
-    def to_dict(self) -> dict:
+    def record(self, truth: GroundTruth) -> dict:
+        """What results.json records of the protocol: these settings and the ground truth's
+        thresholds (the database and success radii the builder applied)."""
         d = dataclasses.asdict(self)
         d["ks"] = list(self.ks)
-        return d
+        return {**d, "database_m": truth.database_m, "success_m": truth.success_m}
 
 
-def database_indices(
-    table: KeyframeTable, cfg: ProtocolConfig, database_ids: Sequence[str] | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """(database, query) indices into `table`: the greedy rule, or the given database ids."""
-    if database_ids is None:
-        return split_database_queries(table.scans, table.centroids_world, cfg.database_m)
-    position = {kid: i for i, kid in enumerate(table.ids)}
-    unknown = [kid for kid in database_ids if kid not in position]
+def split_indices(
+    keyframes: Sequence[Keyframe], truth: GroundTruth
+) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """(database indices, query indices, per query the database positions of its true matches),
+    indices into `keyframes` and database positions into the database order."""
+    position = {kf.id: i for i, kf in enumerate(keyframes)}
+    unknown = [kid for kid in truth.database if kid not in position]
     if unknown:
-        raise ValueError(f"{len(unknown)} database ids are not keyframes, e.g. {unknown[:3]}")
-    db = np.array(sorted(position[kid] for kid in database_ids), np.int64)
-    is_db = np.zeros(len(table), bool)
+        raise InputError(f"{len(unknown)} database ids are not keyframes, e.g. {unknown[:3]}")
+    db = np.array(sorted(position[kid] for kid in truth.database), np.int64)
+    is_db = np.zeros(len(keyframes), bool)
     is_db[db] = True
-    return db, np.flatnonzero(~is_db)
+    queries = np.flatnonzero(~is_db)
+    slot = {keyframes[i].id: j for j, i in enumerate(db)}
+    listed = {q.id: q.matches for q in truth.queries}
+    missing = [keyframes[i].id for i in queries if keyframes[i].id not in listed]
+    if missing:
+        raise InputError(f"{len(missing)} queries have no ground truth, e.g. {missing[:3]}")
+    matches = [np.array([slot[m] for m in listed[keyframes[i].id]], np.int64) for i in queries]
+    return db, queries, matches
 
 
 def evaluate_descriptors(
     descriptors: np.ndarray,
-    keyframes: Sequence[Mapping],
+    keyframes: Sequence[Keyframe],
+    truth: GroundTruth,
     *,
     method: str,
     dataset: dict,
     cfg: ProtocolConfig = ProtocolConfig(),
     descriptor_seconds: float = 0.0,
-    database_ids: Sequence[str] | None = None,
     checkpoint: str | Path | None = None,
     config: dict | None = None,
 ) -> dict:
     """The results document of one evaluation.
 
-    `descriptors` (N, D) float32, one per keyframe of `keyframes` (manifest records with id,
-    scan, scene, centroid_world, cloud), in the split's keyframe order. `descriptor_seconds` is the
-    caller's total time to describe all N clouds. `config` is the run's resolved configuration;
-    the protocol settings are recorded beside it.
+    `descriptors` (N, D) float32, one per keyframe of `keyframes` (the split's manifest
+    keyframes, in order); `truth` the split's ground truth. `descriptor_seconds` is the caller's
+    total time to describe all N clouds. `config` is the run's resolved configuration; the
+    protocol settings are recorded beside it.
     """
     x = np.ascontiguousarray(descriptors, np.float32)
     if len(x) != len(keyframes):
         raise ValueError(f"{len(x)} descriptors for {len(keyframes)} keyframes")
-    table = KeyframeTable.from_meta(keyframes)
-    db_idx, q_idx = database_indices(table, cfg, database_ids)
+    table = KeyframeTable.from_keyframes(keyframes)
+    db_idx, q_idx, matches = split_indices(keyframes, truth)
     meta = [
         {
-            "id": table.ids[i],
-            "scan": str(table.scans[i]),
-            "scene": str(table.scenes[i]),
-            "centroid_world": table.centroids_world[i].tolist(),
-            "cloud": keyframes[i].get("cloud"),
+            "id": kf.id,
+            "scan": kf.scan,
+            "scene": kf.scene,
+            "centroid_world": kf.centroid_world.tolist(),
+            "cloud": kf.cloud,
         }
-        for i in range(len(table))
+        for kf in keyframes
     ]
     start = time.perf_counter()
     db = PlaceDatabase.build(x[db_idx], [meta[i] for i in db_idx], cfg.factory, cfg.metric)
@@ -111,10 +115,11 @@ def evaluate_descriptors(
     evaluation = evaluate_retrieval(
         x[q_idx],
         x[db_idx],
-        [meta[i] for i in q_idx],
-        [meta[i] for i in db_idx],
+        table.subset(q_idx),
+        table.subset(db_idx),
+        matches,
         ks=cfg.ks,
-        success_m=cfg.success_m,
+        success_m=truth.success_m,
         search=db.search,
         store_k=cfg.store_k,
     )
@@ -144,9 +149,71 @@ def evaluate_descriptors(
         method=method,
         evaluation=evaluation,
         dataset=dataset,
-        protocol=cfg.to_dict(),
+        protocol=cfg.record(truth),
         timing=timing,
         config=config,
         keyframes=kf_meta,
         checkpoint=checkpoint,
     )
+
+
+def evaluate_split(
+    dataset: str | Path,
+    split: str,
+    describer: Describer,
+    out: str | Path,
+    cfg: ProtocolConfig = ProtocolConfig(),
+    batch_size: int = 16,
+    name: str | None = None,
+    config: dict | None = None,
+    checkpoint: str | Path | None = None,
+    progress: bool = True,
+) -> dict:
+    """`cgisnet evaluate`: describe the split's keyframes, apply the protocol, write results.json
+    to `out`; returns the results document."""
+    split_data = EvaluationSplit.open(dataset, split)  # fails before describing if incomplete
+    x, seconds = describe_keyframes(
+        describer, split_data.manifest, split_data.keyframes, batch_size, progress,
+        f"describe {split}",
+    )  # fmt: skip
+    config = {"describer": describer.config(), **(config or {})}
+    return split_data.evaluate(x, seconds, name or describer.name, out, cfg, config, checkpoint)
+
+
+@dataclass(frozen=True)
+class EvaluationSplit:
+    """A split of a build with its ground truth: what an evaluation needs besides descriptors."""
+
+    manifest: Manifest
+    split: str
+    keyframes: list[Keyframe]
+    truth: GroundTruth
+
+    @classmethod
+    def open(cls, dataset: str | Path | Manifest, split: str) -> EvaluationSplit:
+        manifest = dataset if isinstance(dataset, Manifest) else Manifest.read(dataset)
+        return cls(manifest, split, manifest.require_split(split), manifest.ground_truth(split))
+
+    def evaluate(
+        self,
+        x: np.ndarray,
+        seconds: float,
+        method: str,
+        out: str | Path,
+        cfg: ProtocolConfig,
+        config: dict,
+        checkpoint: str | Path | None = None,
+    ) -> dict:
+        """Evaluate descriptors (one per keyframe of the split, in order) and write results.json."""
+        doc = self.manifest.doc
+        config = {
+            **config,
+            "build": {"config": doc.get("config"), "config_hash": doc.get("config_hash")},
+        }
+        results = evaluate_descriptors(
+            x, self.keyframes, self.truth, method=method,
+            dataset={"root": self.manifest.root.resolve().as_posix(), "split": self.split},
+            cfg=cfg, descriptor_seconds=seconds, checkpoint=checkpoint, config=config,
+        )  # fmt: skip
+        write_results(out, results)
+        return results

@@ -1,4 +1,5 @@
-"""Descriptors of a split's keyframes, read off a build folder (the work of `cgisnet extract`).
+"""`cgisnet extract`: descriptors of a split's keyframes, saved as one `.npz`, and optionally a
+place database of them.
 
 Keyframes come in manifest order (split, scan, keyframe order: the order the protocol's greedy
 database walks). Clouds are read from the build's PLYs as stored (camera frame, zero-meaned);
@@ -11,177 +12,89 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import tempfile
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
-from cgisnet.baselines.describer import Describer, check_descriptors
-from cgisnet.build.artifacts import read_json
-from cgisnet.build.manifest import cloud_path, load_manifest
-from cgisnet.build.ply import Cloud, read_cloud_ply
-from cgisnet.errors import FormatError
+from cgisnet.io.artifacts import Keyframe, Manifest
+from cgisnet.io.atomic import atomic_open
+from cgisnet.io.errors import FormatError, MissingInputError
+from cgisnet.retrieval.describe import describe_keyframes
+from cgisnet.retrieval.describer import Describer
 
 log = logging.getLogger(__name__)
 
 DESCRIPTORS_FORMAT = "cgisnet.descriptors/1"
 
 
-class DatasetError(ValueError):
-    """A build folder does not hold what was asked of it (a manifest, a split, its eval file)."""
-
-
 @dataclass(frozen=True)
-class BuildSplit:
-    """The keyframes of one split of a build, with where the build lives."""
+class Extraction:
+    """What `extract_split` made."""
 
-    root: Path
-    """The build folder (the manifest's folder; cloud paths are relative to it)."""
-    manifest: dict
-    """The parsed manifest.json."""
-    split: str
-    """The split's name."""
-    keyframes: list[dict]
-    """The split's manifest keyframe records, in manifest order."""
-
-    @property
-    def keys(self) -> list[str]:
-        return [kf["id"] for kf in self.keyframes]
+    keys: list[str]
+    descriptors: np.ndarray
+    seconds_per_cloud: float
+    database_size: int | None
+    """Places in the saved database (None: no database asked for)."""
 
 
-def open_split(dataset: str | Path, split: str) -> BuildSplit:
-    """The keyframes of `split` in the build at `dataset` (a folder or its manifest.json)."""
-    path = Path(dataset)
-    manifest_path = path / "manifest.json" if path.is_dir() or not path.suffix else path
-    if not manifest_path.is_file():
-        raise DatasetError(
-            f"{manifest_path}: no such file (not a `cgisnet build` output folder, "
-            "or its build has not finished)"
-        )
-    manifest = load_manifest(manifest_path)
-    keyframes = manifest.get("keyframes")
-    if not isinstance(keyframes, list):
-        raise FormatError(manifest_path, "keyframes", "a list of keyframe records")
-    known = list(manifest.get("splits", {}))
-    if split not in known:
-        raise DatasetError(
-            f"{manifest_path}: split {split!r} is not in this build "
-            f"(splits: {', '.join(known) or 'none'})"
-        )
-    mine = [kf for kf in keyframes if kf.get("split") == split]
-    if not mine:
-        failed = manifest.get("summary", {}).get("scans_failed", {})
-        raise DatasetError(
-            f"{manifest_path}: split {split!r} has no keyframes"
-            + (f" ({len(failed)} scan(s) failed to build)" if failed else "")
-        )
-    return BuildSplit(manifest_path.parent, manifest, split, mine)
-
-
-def eval_ground_truth(build: BuildSplit) -> dict:
-    """The builder's `eval/<split>.json` (database ids, queries, thresholds) of the split."""
-    rel = build.manifest.get("eval", {}).get(build.split)
-    if rel is None:
-        raise DatasetError(
-            f"{build.root / 'manifest.json'}: no eval file for split {build.split!r}"
-        )
-    path = build.root / rel
-    if not path.is_file():
-        raise DatasetError(f"{path}: no such file (listed in manifest.json under eval)")
-    truth = read_json(path)
-    if not isinstance(truth, dict) or not isinstance(truth.get("database"), list):
-        raise FormatError(path, "database", "a list of keyframe ids")
-    return truth
-
-
-def read_clouds(build: BuildSplit, keyframes: Sequence[dict]) -> list[Cloud]:
-    """The PLYs of `keyframes`. A missing cloud is an error, not a skip: leaving a keyframe out
-    would change the database and the queries (re-run `cgisnet build`, which redoes such scans)."""
-    clouds = []
-    for kf in keyframes:
-        path = cloud_path(build.root, kf)
-        try:
-            clouds.append(read_cloud_ply(path))
-        except FileNotFoundError as exc:
-            raise FormatError(
-                path,
-                "file",
-                f"the cloud of keyframe {kf['id']} (listed in manifest.json)",
-                "missing",
-            ) from exc
-    return clouds
-
-
-def describe_batches(
-    describer: Describer,
-    build: BuildSplit,
-    batch_size: int = 16,
-    progress: bool = True,
-) -> tuple[np.ndarray, float]:
-    """(descriptors (N, dim) float32, seconds spent in `describe`) for the split's keyframes."""
-    if batch_size < 1:
-        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-    n = len(build.keyframes)
-    out = np.zeros((n, describer.dim), np.float32)
-    describe_s = 0.0
-    bar = tqdm(total=n, unit="cloud", desc=f"describe {build.split}", disable=not progress)
-    with bar:
-        for start in range(0, n, batch_size):  # one batch of clouds in memory at a time
-            batch = build.keyframes[start : start + batch_size]
-            clouds = read_clouds(build, batch)
-            keys = [kf["id"] for kf in batch]
-            t0 = time.perf_counter()
-            x = describer.describe(clouds, keys)
-            describe_s += time.perf_counter() - t0
-            out[start : start + len(batch)] = check_descriptors(
-                x, len(batch), describer.dim, describer.name
-            )
-            bar.update(len(batch))
-    return out, describe_s
-
-
-def extract_descriptors(
-    manifest_path: str | Path,
+def extract_split(
+    dataset: str | Path,
     split: str,
     describer: Describer,
+    out: str | Path,
+    *,
+    database: str | Path | None = None,
+    all_in_database: bool = False,
+    factory: str = "Flat",
     batch_size: int = 16,
+    method_spec: str = "",
     progress: bool = True,
-) -> tuple[list[str], np.ndarray, float]:
-    """(keys, descriptors (N, dim) float32, seconds per cloud) of the split's keyframes.
-
-    Seconds per cloud count the describer's work only (not reading the PLYs).
-    """
-    build = open_split(manifest_path, split)
-    x, seconds = describe_batches(describer, build, batch_size, progress)
+) -> Extraction:
+    """Describe the split's keyframes into `out` (.npz); with `database`, also save a place
+    database of the split's evaluation-database keyframes (every keyframe: `all_in_database`)."""
+    manifest = Manifest.read(dataset)
+    keyframes = manifest.require_split(split)
+    x, seconds = describe_keyframes(
+        describer, manifest, keyframes, batch_size, progress, f"describe {split}"
+    )
     per_cloud = seconds / len(x)
+    keys = [kf.id for kf in keyframes]
+    save_descriptors(
+        out, keys, x, method=describer.name, split=split, seconds_per_cloud=per_cloud,
+        config={"describer": describer.config(), "method_spec": method_spec},
+    )  # fmt: skip
     log.info(
         "%s: %d %s keyframes described (%d-d), %.2f ms per cloud",
-        describer.name,
-        len(x),
-        split,
-        describer.dim,
-        1000 * per_cloud,
-    )
-    return build.keys, x, per_cloud
+        describer.name, len(x), split, describer.dim, 1000 * per_cloud,
+    )  # fmt: skip
+    size = None
+    if database is not None:
+        from cgisnet.retrieval.database import PlaceDatabase
+
+        wanted = None if all_in_database else set(manifest.ground_truth(split).database)
+        rows = [i for i, kf in enumerate(keyframes) if wanted is None or kf.id in wanted]
+        records = database_records(manifest, [keyframes[i] for i in rows], describer.name)
+        db = PlaceDatabase.build(x[rows], records, factory)
+        db.save(database)
+        size = len(db)
+    return Extraction(keys, x, per_cloud, size)
 
 
-def database_records(build: BuildSplit, keyframes: Sequence[dict], method: str) -> list[dict]:
+def database_records(manifest: Manifest, keyframes: Sequence[Keyframe], method: str) -> list[dict]:
     """Metadata of place-database entries: where each place is and which cloud it came from."""
     return [
         {
-            "key": kf["id"],
-            "scan": kf["scan"],
-            "scene": kf.get("scene", kf["scan"]),
-            "frame": int(kf["frame"]),
-            "split": build.split,
-            "centroid_world": [float(v) for v in kf["centroid_world"]],
-            "pose": kf.get("pose"),
-            "cloud": cloud_path(build.root, kf).resolve().as_posix(),
+            "key": kf.id,
+            "scan": kf.scan,
+            "scene": kf.scene,
+            "frame": kf.frame,
+            "split": kf.split,
+            "centroid_world": [float(v) for v in kf.centroid_world],
+            "pose": kf.pose.tolist(),
+            "cloud": manifest.cloud_path(kf).resolve().as_posix(),
             "method": method,
         }
         for kf in keyframes
@@ -227,15 +140,8 @@ def save_descriptors(
         "split": np.array(str(split)),
         "seconds_per_cloud": np.array(float(seconds_per_cloud), np.float64),
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as f:
+        np.savez(f, **arrays)
     return path
 
 
@@ -246,7 +152,7 @@ def load_descriptors(path: str | Path) -> DescriptorFile:
         with np.load(path, allow_pickle=False) as data:
             arrays = {name: data[name] for name in data.files}
     except FileNotFoundError:
-        raise
+        raise MissingInputError(f"{path}: no such descriptors file") from None
     except (OSError, ValueError) as exc:
         raise FormatError(path, "file", "a descriptors .npz", str(exc)) from exc
     for name in ("keys", "descriptors"):

@@ -1,10 +1,9 @@
-"""The paper's evaluation protocol (SPEC Part 2 F, Part 3 item 6) as pure numpy functions.
+"""Recall@K of rankings against the builder's ground truth (SPEC Part 2 F, Part 3 item 6), in numpy.
 
-- Database: per scan, in keyframe order, the first keyframe is stored; a later keyframe is stored
-  iff its world centroid is >= `radius_m` (3 m) from *every* stored keyframe of the same scan.
-- Queries: every other keyframe.
-- A retrieval is correct iff it is from the query's scan and their world centroids are closer
-  than `success_m` (3 m). Recall@K = fraction of queries with a correct retrieval in the top K.
+Which keyframes form the database and which database entries are correct for a query is decided
+once, by the builder (`cgisnet.scannetpr.ground_truth`: greedy 3 m database, same scan and < 3 m),
+and read from `eval/<split>.json`; here a retrieval is correct iff it is one of the query's true
+matches. Recall@K = fraction of queries with a correct retrieval in the top K.
 
 Rankings are (Q, k) arrays of database indices, best first, -1 where no entry was returned (a
 database smaller than k); -1 never counts as correct. If K exceeds the database size, Recall@K is
@@ -63,6 +62,18 @@ class KeyframeTable:
         centroids = np.asarray(cols["centroid_world"], np.float64).reshape(n, 3)
         return cls(ids=ids, scans=scans, scenes=scenes, centroids_world=centroids)
 
+    @classmethod
+    def from_keyframes(cls, keyframes: Sequence) -> KeyframeTable:
+        """From manifest keyframes (`cgisnet.io.artifacts.Keyframe`)."""
+        return cls(
+            ids=[kf.id for kf in keyframes],
+            scans=np.array([kf.scan for kf in keyframes], dtype=object),
+            scenes=np.array([kf.scene for kf in keyframes], dtype=object),
+            centroids_world=np.array([kf.centroid_world for kf in keyframes], np.float64).reshape(
+                -1, 3
+            ),
+        )
+
     def subset(self, index: np.ndarray) -> KeyframeTable:
         index = np.asarray(index, np.int64)
         return KeyframeTable(
@@ -73,61 +84,21 @@ class KeyframeTable:
         )
 
 
-def greedy_database(
-    scan_ids: Sequence[str], centroids_world: np.ndarray, radius_m: float = 3.0
-) -> np.ndarray:
-    """Indices (input order) of the database keyframes chosen by the greedy per-scan 3 m rule."""
-    scans = np.asarray(scan_ids, dtype=object)
-    c = np.asarray(centroids_world, np.float64).reshape(len(scans), 3)
-    chosen: dict[str, list[int]] = {}
-    picked: list[int] = []
-    for k in range(len(scans)):  # sequential by definition: each decision depends on earlier ones
-        members = chosen.setdefault(scans[k], [])
-        if not members or np.linalg.norm(c[members] - c[k], axis=1).min() >= radius_m:
-            members.append(k)
-            picked.append(k)
-    return np.asarray(picked, np.int64)
-
-
-def split_database_queries(
-    scan_ids: Sequence[str], centroids_world: np.ndarray, radius_m: float = 3.0
-) -> tuple[np.ndarray, np.ndarray]:
-    """(database indices, query indices), both in input order: queries are all the others."""
-    db = greedy_database(scan_ids, centroids_world, radius_m)
-    is_db = np.zeros(len(scan_ids), bool)
-    is_db[db] = True
-    return db, np.flatnonzero(~is_db)
-
-
-def match_matrix(
-    query: KeyframeTable, database: KeyframeTable, ranked: np.ndarray, success_m: float
-) -> np.ndarray:
-    """(Q, k) bool: ranked[q, j] is from q's scan and within `success_m` of q (-1 → False)."""
+def hits_of(ranked: np.ndarray, matches: Sequence[Sequence[int]]) -> np.ndarray:
+    """(Q, k) bool: ranked[q, j] is one of query q's true matches (database indices; -1 never)."""
     ranked = np.asarray(ranked, np.int64)
-    valid = ranked >= 0
-    safe = np.where(valid, ranked, 0)
-    same_scan = database.scans[safe] == query.scans[:, None]
-    dist = np.linalg.norm(database.centroids_world[safe] - query.centroids_world[:, None], axis=2)
-    return valid & same_scan & (dist < success_m)
-
-
-def true_matches(
-    query: KeyframeTable, database: KeyframeTable, success_m: float = 3.0
-) -> list[np.ndarray]:
-    """Per query, the sorted database indices that count as correct retrievals."""
-    out: list[np.ndarray] = [np.zeros(0, np.int64)] * len(query)
-    for scan in np.unique(query.scans):  # distances only within a scan: other scans never match
-        qi = np.flatnonzero(query.scans == scan)
-        di = np.flatnonzero(database.scans == scan)
-        close = (
-            np.linalg.norm(
-                query.centroids_world[qi][:, None] - database.centroids_world[di][None], axis=2
-            )
-            < success_m
-        )
-        for q, row in zip(qi, close, strict=True):
-            out[q] = di[row]
-    return out
+    if ranked.ndim != 2:
+        raise ValueError(f"rankings must be (Q, k), got shape {ranked.shape}")
+    if len(matches) != len(ranked):
+        raise ValueError(f"{len(ranked)} rankings but {len(matches)} match sets")
+    # Vectorised membership: encode (query, db id) pairs as one integer each.
+    width = int(max(ranked.max(initial=0), max((max(m, default=0) for m in matches), default=0)))
+    width += 1
+    sizes = [len(m) for m in matches]
+    flat = np.fromiter((int(d) for m in matches for d in m), np.int64, sum(sizes))
+    keys = np.repeat(np.arange(len(matches), dtype=np.int64), sizes) * width + flat
+    ranked_keys = np.arange(len(ranked), dtype=np.int64)[:, None] * width + ranked
+    return (ranked >= 0) & np.isin(ranked_keys, keys)
 
 
 def recall_from_hits(hits: np.ndarray, ks: Sequence[int]) -> dict[int, float]:
@@ -147,36 +118,10 @@ def recall_from_hits(hits: np.ndarray, ks: Sequence[int]) -> dict[int, float]:
 
 
 def recall_at_k(
-    ranked_db_ids: np.ndarray,
-    matches: Sequence[Sequence[int]] | Callable[[int, int], bool],
-    ks: Sequence[int] = DEFAULT_KS,
+    ranked_db_ids: np.ndarray, matches: Sequence[Sequence[int]], ks: Sequence[int] = DEFAULT_KS
 ) -> dict[int, float]:
-    """Recall@K of a (Q, k) ranking of database ids (-1 = none).
-
-    `matches` is either one collection of correct database ids per query, or a callable
-    `is_match(query_index, db_id) -> bool` (called for every non-negative entry).
-    """
-    ranked = np.asarray(ranked_db_ids, np.int64)
-    if ranked.ndim != 2:
-        raise ValueError(f"ranked_db_ids must be (Q, k), got shape {ranked.shape}")
-    if callable(matches):
-        hits = np.zeros(ranked.shape, bool)
-        for q, j in zip(*np.nonzero(ranked >= 0), strict=True):
-            hits[q, j] = bool(matches(int(q), int(ranked[q, j])))
-    else:
-        if len(matches) != len(ranked):
-            raise ValueError(f"{len(ranked)} rankings but {len(matches)} match sets")
-        # Vectorised membership: encode (query, db id) pairs as one integer each.
-        width = int(
-            max(ranked.max(initial=0), max((max(m, default=0) for m in matches), default=0))
-        )
-        width += 1
-        sizes = [len(m) for m in matches]
-        flat = np.fromiter((int(d) for m in matches for d in m), np.int64, sum(sizes))
-        keys = np.repeat(np.arange(len(matches), dtype=np.int64), sizes) * width + flat
-        ranked_keys = np.arange(len(ranked), dtype=np.int64)[:, None] * width + ranked
-        hits = (ranked >= 0) & np.isin(ranked_keys, keys)
-    return recall_from_hits(hits, ks)
+    """Recall@K of a (Q, k) ranking of database ids (-1 = none) given each query's true matches."""
+    return recall_from_hits(hits_of(ranked_db_ids, matches), ks)
 
 
 def top_one_percent_k(database_size: int) -> int | None:
@@ -220,8 +165,9 @@ def _stats(values: np.ndarray) -> dict:
 def evaluate_retrieval(
     xq: np.ndarray,
     xb: np.ndarray,
-    query_meta: Sequence[Mapping] | Mapping[str, Sequence],
-    db_meta: Sequence[Mapping] | Mapping[str, Sequence],
+    query: KeyframeTable,
+    database: KeyframeTable,
+    matches: Sequence[Sequence[int]],
     ks: Sequence[int] = DEFAULT_KS,
     success_m: float = 3.0,
     search: Callable[[np.ndarray, int], tuple[np.ndarray, np.ndarray]] | None = None,
@@ -229,11 +175,12 @@ def evaluate_retrieval(
 ) -> dict:
     """Recall@K, per-scene recall, top-1 statistics and per-query rankings of one evaluation.
 
-    `search(xq, k) -> (D, I)` ranks the database (default: `exact_search` over `xb`, e.g. pass
-    `PlaceDatabase.search` to use a faiss index). Returns plain numbers and lists (see
-    `results.py` for the layout); the only non-deterministic value is `search_seconds`.
+    `matches[q]` are the database indices that count as correct for query q (the builder's
+    ground truth; `success_m` is recorded with it). `search(xq, k) -> (D, I)` ranks the database
+    (default: `exact_search` over `xb`; e.g. pass `PlaceDatabase.search` to use a faiss index).
+    Returns plain numbers and lists (see `results.py` for the layout); the only
+    non-deterministic value is `search_seconds`.
     """
-    query, database = KeyframeTable.from_meta(query_meta), KeyframeTable.from_meta(db_meta)
     if len(xq) != len(query) or len(xb) != len(database):
         raise ValueError(
             f"{len(xq)} query / {len(xb)} database descriptors for "
@@ -250,9 +197,9 @@ def evaluate_retrieval(
     dist, ranked = search(np.asarray(xq, np.float32), k_search)
     search_seconds = time.perf_counter() - start
     ranked = np.asarray(ranked, np.int64)
-    hits = match_matrix(query, database, ranked, success_m)
+    hits = hits_of(ranked, matches)
     recall = recall_from_hits(hits, ks)
-    answerable = np.array([len(m) > 0 for m in true_matches(query, database, success_m)], bool)
+    answerable = np.array([len(m) > 0 for m in matches], bool)
 
     per_scene = {}
     for scene in sorted(set(query.scenes.tolist())):

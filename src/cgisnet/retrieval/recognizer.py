@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.baselines.describer import Describer, check_descriptors, load_describer
-from cgisnet.build.ply import Cloud
+from cgisnet.io.cloud import Cloud
+from cgisnet.io.errors import InputError, MissingInputError
 from cgisnet.retrieval.database import PlaceDatabase
+from cgisnet.retrieval.describer import Describer, check_descriptors, load_describer
 
 log = logging.getLogger(__name__)
 
@@ -39,26 +40,27 @@ class Match:
 
 
 def open_database(folder: str | Path) -> PlaceDatabase:
-    """`PlaceDatabase.load`, with a plain message when the folder is not there at all."""
-    folder = Path(folder)
-    if not folder.exists():
-        raise FileNotFoundError(
+    """`PlaceDatabase.load` (which first recovers a save a crash interrupted), with a plain message
+    when there is no database there at all."""
+    try:
+        return PlaceDatabase.load(Path(folder))
+    except FileNotFoundError:
+        raise MissingInputError(
             f"place database folder {folder} does not exist "
             "(make one with `cgisnet extract ... --database DIR`)"
-        )
-    return PlaceDatabase.load(folder)
+        ) from None
 
 
 def check_compatible(describer: Describer, database: PlaceDatabase) -> None:
     """Refuse a describer whose descriptors cannot be compared with the database's."""
     if database.dim != describer.dim:
-        raise ValueError(
+        raise InputError(
             f"the database holds {database.dim}-d descriptors but {describer.name!r} makes "
             f"{describer.dim}-d ones"
         )
     made_by = database.metadata(0).get("method") if len(database) else None  # set by extract
     if made_by is not None and made_by != describer.name:
-        raise ValueError(
+        raise InputError(
             f"the database was made with method {made_by!r}, not {describer.name!r}: "
             "their descriptors are not comparable"
         )
@@ -94,7 +96,7 @@ class PlaceRecognizer:
     def query_descriptors(self, xq: np.ndarray, k: int = 5) -> list[list[Match]]:
         """The top-k places of each descriptor row."""
         if len(self.database) == 0:
-            raise ValueError("the place database is empty")
+            raise InputError("the place database is empty")
         dist, ids = self.database.search(xq, k)
         out = []
         for drow, irow in zip(dist, ids, strict=True):

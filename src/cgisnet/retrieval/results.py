@@ -27,18 +27,16 @@ two evaluations of the same checkpoint give byte-identical files apart from `VOL
 
 from __future__ import annotations
 
-import hashlib
 import json
-import math
 import resource
 import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from cgisnet.atomic import atomic_write_bytes
-from cgisnet.errors import FormatError
+from cgisnet.io.atomic import atomic_write_bytes
+from cgisnet.io.errors import FormatError
+from cgisnet.io.hashing import file_sha256
+from cgisnet.io.jsonio import read_json, to_jsonable
 
 RESULTS_FORMAT = "cgisnet.results/1"
 FLOAT_DECIMALS = 6
@@ -64,14 +62,6 @@ _REQUIRED = {
 _QUERY_KEYS = ("id", "retrieved", "descriptor_l2", "success")
 
 
-def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def peak_memory_mib() -> float:
     """Peak resident memory of this process so far (getrusage maxrss), MiB."""
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -80,22 +70,7 @@ def peak_memory_mib() -> float:
 
 def _rounded(obj: Any) -> Any:
     """Plain JSON types with floats rounded; non-finite floats become null."""
-    if isinstance(obj, dict):
-        return {str(k): _rounded(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_rounded(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _rounded(obj.tolist())
-    if isinstance(obj, bool | np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        value = float(obj)
-        return round(value, FLOAT_DECIMALS) if math.isfinite(value) else None
-    if isinstance(obj, Path):
-        return obj.as_posix()
-    return obj
+    return to_jsonable(obj, decimals=FLOAT_DECIMALS, nonfinite="null")
 
 
 def make_results(
@@ -164,10 +139,7 @@ def write_results(path: str | Path, results: dict) -> Path:
 def read_results(path: str | Path) -> dict:
     """Read and validate a `results.json`; a malformed file is a FormatError naming the field."""
     path = Path(path)
-    try:
-        results = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise FormatError(path, f"line {exc.lineno}", "valid JSON", exc.msg) from exc
+    results = read_json(path, "a results.json")
     validate_results(results, path)
     return results
 

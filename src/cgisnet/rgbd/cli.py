@@ -6,7 +6,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from cgisnet.errors import FormatError
+from cgisnet.io.errors import ConfigError
 from cgisnet.rgbd.config import ImportConfig
 from cgisnet.rgbd.fusion import FusionConfig
 from cgisnet.rgbd.layouts import LAYOUTS
@@ -108,8 +108,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         config = config_from_args(args)
-        import_rgbd(args.source, args.out, config)  # logs its one-line summary
-    except (FormatError, FileExistsError, ValueError) as exc:
-        log.error("import-rgbd failed: %s", exc)
-        return 1
+    except ValueError as exc:  # the config's own checks
+        raise ConfigError(str(exc)) from None
+    import_rgbd(args.source, args.out, config)  # logs its one-line summary
     return 0

@@ -26,6 +26,7 @@ from cgisnet.geometry import (
     project_points,
     transform_points,
 )
+from cgisnet.io.errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -165,7 +166,7 @@ class VoxelFusion:
         number of points it contributed."""
         cfg = self.config
         if color.shape[:2] != (self.color_intrinsics.height, self.color_intrinsics.width):
-            raise ValueError(f"colour shape {color.shape} does not match the colour intrinsics")
+            raise InputError(f"colour shape {color.shape} does not match the colour intrinsics")
         pts_cam, pixel = backproject_depth(
             depth_m, self.depth_intrinsics, cfg.pixel_stride, cfg.min_depth_m, cfg.max_depth_m
         )

@@ -24,8 +24,8 @@ from PIL import Image
 from tqdm import tqdm
 
 from cgisnet import scannet
-from cgisnet.errors import FormatError
 from cgisnet.geometry import Intrinsics, invert_pose, is_valid_pose
+from cgisnet.io.errors import FormatError
 from cgisnet.rgbd.config import ImportConfig
 from cgisnet.rgbd.fusion import FusedCloud, VoxelFusion
 from cgisnet.rgbd.images import (

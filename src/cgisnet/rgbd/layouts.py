@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.errors import FormatError
+from cgisnet.io.errors import ConfigError, FormatError
 from cgisnet.rgbd.sequence import (
     CameraSpec,
     RGBDSequence,
@@ -199,7 +199,7 @@ def open_sequence(root: Path, layout: str = "auto", tum_max_dt_s: float = 0.02) 
     if layout == "auto":
         layout = detect_layout(root)
     elif layout not in DETECTORS:
-        raise ValueError(f"unknown layout {layout!r}; choose one of {', '.join(LAYOUTS)} or auto")
+        raise ConfigError(f"unknown layout {layout!r}; choose one of {', '.join(LAYOUTS)} or auto")
     elif not DETECTORS[layout][0](root):
         raise FormatError(root, "layout", f"{layout}: {DETECTORS[layout][1]}", found="not that")
     if layout == "scannet":

@@ -8,7 +8,8 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from cgisnet.atomic import atomic_write_bytes
+from cgisnet.io.atomic import atomic_write_bytes
+from cgisnet.io.errors import InputError, OutputExistsError
 
 log = logging.getLogger(__name__)
 
@@ -111,7 +112,7 @@ def prepare_scan_dir(scan_dir: Path, source: Path) -> None:
     """
     scan_dir, source = scan_dir.resolve(), source.resolve()
     if scan_dir == source or scan_dir in source.parents:
-        raise ValueError(f"output scan folder {scan_dir} would contain the source {source}")
+        raise InputError(f"output scan folder {scan_dir} would contain the source {source}")
     if scan_dir.exists():
         foreign = [
             p.name
@@ -119,7 +120,7 @@ def prepare_scan_dir(scan_dir: Path, source: Path) -> None:
             if p.name not in owned_names(scan_dir.name) and not p.name.startswith(".")
         ]
         if foreign:
-            raise FileExistsError(
+            raise OutputExistsError(
                 f"{scan_dir} exists and holds files an import does not write ({sorted(foreign)[:5]}); "
                 "refusing to clear it — choose another --out or --scan-id"
             )

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.errors import FormatError
 from cgisnet.geometry import Intrinsics
+from cgisnet.io.errors import FormatError
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.errors import FormatError
+from cgisnet.io.errors import FormatError
 from cgisnet.rgbd.sequence import CameraSpec, RGBDSequence, SourceFrame, intrinsics_matrix
 
 FREIBURG1_K = intrinsics_matrix(517.3, 516.5, 318.6, 255.3)

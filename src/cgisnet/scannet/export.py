@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from cgisnet.atomic import atomic_open, atomic_write_bytes, atomic_write_text
-from cgisnet.errors import FormatError
 from cgisnet.geometry import Intrinsics
+from cgisnet.io.atomic import atomic_open, atomic_write_bytes, atomic_write_text
+from cgisnet.io.errors import FormatError
 from cgisnet.scannet._io import format_matrix
 from cgisnet.scannet.info import read_info
 

@@ -15,8 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.atomic import atomic_write_text
-from cgisnet.errors import FormatError
+from cgisnet.io.atomic import atomic_write_text
+from cgisnet.io.errors import FormatError
+from cgisnet.io.labels import (
+    BENCHMARK_CLASS_NAMES,
+    BENCHMARK_NYU40_IDS,
+    IGNORED_LABEL,
+    NUM_NYU40,
+    benchmark_index,
+    to_benchmark_nyu40,
+)
 from cgisnet.scannet.annotations import (
     SegGroup,
     read_aggregation,
@@ -28,24 +36,7 @@ from cgisnet.scannet.mesh import read_labels_ply, write_labels_ply
 
 log = logging.getLogger(__name__)
 
-BENCHMARK_NYU40_IDS: tuple[int, ...] = (
-    1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 14, 16, 24, 28, 33, 34, 36, 39,
-)  # fmt: skip
-BENCHMARK_CLASS_NAMES: tuple[str, ...] = (
-    "wall", "floor", "cabinet", "bed", "chair", "sofa", "table", "door", "window", "bookshelf",
-    "picture", "counter", "desk", "curtain", "refrigerator", "shower curtain", "toilet", "sink",
-    "bathtub", "otherfurniture",
-)  # fmt: skip
-IGNORED_LABEL = 0
 TSV_FILE_NAME = "scannetv2-labels.combined.tsv"
-NUM_NYU40 = 40
-
-# Lookup tables over NYU40 ids 0..40: id -> itself if in the 20-set else 0; id -> index or -1.
-_TO_BENCHMARK = np.zeros(NUM_NYU40 + 1, np.int64)
-_TO_BENCHMARK[list(BENCHMARK_NYU40_IDS)] = BENCHMARK_NYU40_IDS
-_TO_INDEX = np.full(NUM_NYU40 + 1, -1, np.int64)
-_TO_INDEX[list(BENCHMARK_NYU40_IDS)] = np.arange(len(BENCHMARK_NYU40_IDS))
-
 # The header of ScanNet's scannetv2-labels.combined.tsv, in its column order.
 TSV_COLUMNS: tuple[str, ...] = (
     "id", "raw_category", "category", "count", "nyu40id", "eigen13id", "nyuClass", "nyu40class",
@@ -76,22 +67,6 @@ __all__ = [
     "write_labels_ply",
     "write_segs",
 ]
-
-
-def _lookup(table: np.ndarray, nyu40: np.ndarray, outside: int) -> np.ndarray:
-    ids = np.asarray(nyu40).astype(np.int64)
-    inside = (ids >= 0) & (ids <= NUM_NYU40)
-    return np.where(inside, table[np.where(inside, ids, 0)], outside)
-
-
-def to_benchmark_nyu40(nyu40: np.ndarray) -> np.ndarray:
-    """NYU40 ids (any shape) with every id outside the ScanNet-20 set replaced by 0 (int64)."""
-    return _lookup(_TO_BENCHMARK, nyu40, IGNORED_LABEL)
-
-
-def benchmark_index(nyu40: np.ndarray) -> np.ndarray:
-    """Training target per NYU40 id: 0..19 = index in the sorted 20-set, -1 = ignored (int64)."""
-    return _lookup(_TO_INDEX, nyu40, -1)
 
 
 @dataclass(frozen=True)

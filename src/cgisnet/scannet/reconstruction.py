@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from cgisnet.errors import FormatError
+from cgisnet.io.errors import FormatError
 from cgisnet.scannet.annotations import read_aggregation, read_segs
 from cgisnet.scannet.labels import BENCHMARK_NYU40_IDS, LabelMap, to_benchmark_nyu40, vertex_nyu40
 from cgisnet.scannet.mesh import read_labels_ply, read_mesh_vertices

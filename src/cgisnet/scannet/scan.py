@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.errors import FormatError
 from cgisnet.geometry import Intrinsics, is_valid_pose
+from cgisnet.io.errors import FormatError
 from cgisnet.scannet import export
 from cgisnet.scannet.info import ScanInfo, read_info
 from cgisnet.scannet.labels import LabelMap, find_label_map, load_label_map

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from cgisnet.errors import FormatError
 from cgisnet.geometry import Intrinsics
+from cgisnet.io.errors import FormatError
 
 SENS_VERSION = 4
 COLOR_COMPRESSION = {-1: "unknown", 0: "raw", 1: "png", 2: "jpeg"}

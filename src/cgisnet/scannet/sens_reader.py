@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.errors import FormatError
+from cgisnet.io.errors import FormatError
 from cgisnet.scannet.sens_format import (
     FRAME_HEADER_STRUCT,
     SensFrame,

@@ -12,9 +12,9 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
-from cgisnet.atomic import atomic_open
-from cgisnet.errors import FormatError
 from cgisnet.geometry import Intrinsics
+from cgisnet.io.atomic import atomic_open
+from cgisnet.io.errors import FormatError
 from cgisnet.scannet.export import write_frame, write_matrix_txt
 from cgisnet.scannet.info import ScanInfo, write_info
 from cgisnet.scannet.sens_format import (

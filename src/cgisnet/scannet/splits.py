@@ -6,8 +6,8 @@ import re
 from collections.abc import Iterable
 from pathlib import Path
 
-from cgisnet.atomic import atomic_write_text
-from cgisnet.errors import FormatError
+from cgisnet.io.atomic import atomic_write_text
+from cgisnet.io.errors import FormatError
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.atomic import atomic_write_text
+from cgisnet.io.atomic import atomic_write_text
 from cgisnet.scannet import (
     ScanInfo,
     SensHeader,

@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import logging
 
+from cgisnet.io.errors import ConfigError
 from cgisnet.synth.config import FORMATS, SynthConfig, parse_size
 from cgisnet.synth.world import generate_world
 
@@ -109,8 +110,7 @@ def config_from_args(args: argparse.Namespace) -> SynthConfig:
 def run(args: argparse.Namespace) -> int:
     try:
         cfg = config_from_args(args)
-    except ValueError as e:
-        log.error("synth: %s", e)
-        return 2
+    except ValueError as e:  # the config's own checks
+        raise ConfigError(str(e)) from None
     generate_world(cfg, args.out, overwrite=args.overwrite)
     return 0

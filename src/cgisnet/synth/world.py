@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from cgisnet.atomic import atomic_write_text
+from cgisnet.io.atomic import atomic_write_text
 from cgisnet.scannet import SPLITS, LabelRow, split_file_name, write_label_map, write_split
 from cgisnet.synth.capture import (
     IN_PROGRESS,

@@ -1,46 +1,38 @@
 """`cgisnet train-segmentation`: stage 1 (KP-FCNN semantic segmentation) on a build folder.
 
+    cgisnet train-segmentation --dataset BUILD --out RUN --preset small
+    cgisnet train-segmentation --dataset BUILD --out RUN --preset paper --set loop.epochs=100
+
+Every field of `SegmentationConfig` can be changed with `--set` (`--help-config` lists them).
 Under `torchrun --nproc_per_node N -m cgisnet.cli train-segmentation …` it trains with DDP.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import logging
-from dataclasses import replace
 
-from cgisnet.train.segmentation import PRESETS, segmentation_preset, train_segmentation
-
-logger = logging.getLogger(__name__)
+from cgisnet.io.config import add_config_arguments, config_from_args
+from cgisnet.train.presets_segmentation import PRESETS, SegmentationConfig
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", required=True, help="build folder (holds manifest.json)")
     parser.add_argument("--out", required=True, help="run folder (checkpoints, metrics, plots)")
-    parser.add_argument("--preset", choices=sorted(PRESETS), default="small",
-                        help="small: CPU minutes (the demo); paper: SPEC B.3 (default small)")  # fmt: skip
-    parser.add_argument("--epochs", type=int, help="total epochs (default: the preset's)")
-    parser.add_argument("--epoch-steps", type=int,
-                        help="optimiser steps per epoch (0 = one pass over the train split)")  # fmt: skip
+    add_run_arguments(parser)
+    add_config_arguments(parser, PRESETS, "small")
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """--device, --no-resume, --quiet (both training commands)."""
     parser.add_argument("--device", default="auto", help="auto, cpu or cuda[:i] (default auto)")
-    parser.add_argument("--workers", type=int, help="DataLoader workers (default: the preset's)")
-    parser.add_argument("--seed", type=int, default=0, help="data and weight-init seed")
     parser.add_argument("--no-resume", action="store_true",
-                        help="start over even if RUN_DIR/last.pt exists")  # fmt: skip
+                        help="start over even if RUN/last.pt exists")  # fmt: skip
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def run(args: argparse.Namespace) -> int:
-    overrides = {"device": args.device, "seed": args.seed}
-    if args.workers is not None:
-        overrides["num_workers"] = args.workers
-    if args.epochs is not None:
-        overrides["epochs"] = args.epochs
-    if args.epoch_steps is not None:
-        overrides["epoch_steps"] = args.epoch_steps or None
-    cfg, net = segmentation_preset(args.preset, **overrides)
-    summary = train_segmentation(
-        args.dataset, args.out, cfg, replace(net, seed=args.seed), resume=not args.no_resume
-    )
-    logger.info("stage 1 done: %s", json.dumps(summary, sort_keys=True))
+    from cgisnet.train.segmentation import train_segmentation
+
+    cfg = config_from_args(args, SegmentationConfig, PRESETS)
+    train_segmentation(args.dataset, args.out, cfg, args.device, not args.no_resume, not args.quiet)
     return 0

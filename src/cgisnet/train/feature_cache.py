@@ -1,7 +1,8 @@
 """On-disk cache of the frozen encoder's level taps, one entry per keyframe (SPEC Part 3 item 7).
 
-The stage-2 encoder is frozen and in eval mode and its input is deterministic (`prepare_cloud`: no
-random grid rotation, a point cap seeded per key), so its taps are a fixed function of the keyframe.
+The stage-2 encoder is frozen and in eval mode and its input is deterministic
+(`InputPipeline.place_input`: no random grid rotation, a point cap seeded per key), so its taps
+are a fixed function of the keyframe.
 They are computed once and an epoch then costs only the head.
 
 Layout (`<root>/<fingerprint>/`):
@@ -31,21 +32,22 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from cgisnet.build.ply import read_cloud_ply
-from cgisnet.data.batch import KPConvCollate
-from cgisnet.errors import FormatError
-from cgisnet.models.cgisnet import CGiSNet, PlaceInputConfig, prepare_cloud
-from cgisnet.models.checkpoint import kpconv_config_to_dict
+from cgisnet.data.batch import Collate
+from cgisnet.data.clouds import PlaceInputs
+from cgisnet.data.inputs import InputPipeline
+from cgisnet.io.atomic import atomic_save_npy
+from cgisnet.io.errors import FormatError
+from cgisnet.io.jsonio import read_json, write_json
+from cgisnet.models.cgisnet import CGiSNet
+from cgisnet.models.checkpoint import config_dict
 
 log = logging.getLogger(__name__)
 
@@ -58,40 +60,15 @@ path (the tests hold it). Measured on the synthetic world: 5.8e-7 (small encoder
 demo, head after one epoch), 1.6e-7 (paper-width encoder), 4.5e-7 (tests); float32 caches: ≤ 1e-6."""
 
 
-def _atomic_path(path: Path):
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    return Path(tmp)
-
-
-def _write_json(path: Path, doc: dict) -> None:
-    tmp = _atomic_path(path)
-    try:
-        tmp.write_text(json.dumps(doc, sort_keys=True))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-def _write_npy(path: Path, array: np.ndarray) -> None:
-    tmp = _atomic_path(path)
-    try:
-        with open(tmp, "wb") as f:
-            np.save(f, array)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-def cache_fingerprint(net: CGiSNet, levels: Sequence[int], dtype: str, dataset_id: str) -> str:
+def cache_fingerprint(
+    net: CGiSNet, pipeline: InputPipeline, levels: Sequence[int], dtype: str, dataset_id: str
+) -> str:
     """20 hex digits identifying what the cache holds (see the module docstring)."""
     h = hashlib.sha256()
     meta = {
         "format": CACHE_FORMAT,
-        "kpconv_config": kpconv_config_to_dict(net.kpconv_cfg),
-        "input_config": net.input_cfg.to_dict(),
+        "kpconv_config": config_dict(net.kpconv_cfg),
+        "input_config": pipeline.to_dict(),
         "levels": [int(v) for v in levels],
         "dtype": dtype,
         "dataset": dataset_id,
@@ -103,20 +80,6 @@ def cache_fingerprint(net: CGiSNet, levels: Sequence[int], dtype: str, dataset_i
     return h.hexdigest()[:20]
 
 
-class _CloudInputs(Dataset):
-    """(xyz, features) of keyframe PLYs, prepared as the network sees them (in loader workers)."""
-
-    def __init__(self, items: Sequence[tuple[str, Path]], cfg: PlaceInputConfig) -> None:
-        self.items, self.cfg = list(items), cfg
-
-    def __len__(self) -> int:
-        return len(self.items)
-
-    def __getitem__(self, i: int):
-        key, path = self.items[i]
-        return prepare_cloud(read_cloud_ply(path), self.cfg, key)
-
-
 def _chunk_batches(chunks: list[list[int]], batch_clouds: int) -> list[list[int]]:
     """Loader batches that never straddle two chunks."""
     return [c[s : s + batch_clouds] for c in chunks for s in range(0, len(c), batch_clouds)]
@@ -125,6 +88,7 @@ def _chunk_batches(chunks: list[list[int]], batch_clouds: int) -> list[list[int]
 def build_feature_cache(
     root: str | Path,
     net: CGiSNet,
+    pipeline: InputPipeline,
     items: Sequence[tuple[str, Path]],
     levels: Sequence[int],
     dataset_id: str,
@@ -144,7 +108,7 @@ def build_feature_cache(
     if dtype not in CACHE_DTYPES:
         raise ValueError(f"cache dtype must be one of {CACHE_DTYPES}, got {dtype!r}")
     levels = sorted({int(v) for v in levels})
-    folder = Path(root) / cache_fingerprint(net, levels, dtype, dataset_id)
+    folder = Path(root) / cache_fingerprint(net, pipeline, levels, dtype, dataset_id)
     folder.mkdir(parents=True, exist_ok=True)
     keys = [k for k, _ in items]
     if len(set(keys)) != len(keys):
@@ -159,30 +123,32 @@ def build_feature_cache(
         if c % world_size == rank and not _chunk_done(folder, c, [keys[i] for i in chunks[c]])
     ]
     if todo:
+        inputs = PlaceInputs(items, pipeline)
         _compute_chunks(
-            folder, net, items, chunks, todo, levels, dtype, batch_clouds, num_workers, progress
+            folder, net, inputs, chunks, todo, levels, dtype, batch_clouds, num_workers, progress
         )
     if world_size == 1:
-        write_cache_index(folder, keys, chunk_keyframes, levels, dtype, net)
+        write_cache_index(folder, keys, chunk_keyframes, levels, dtype, net, pipeline)
     return folder
 
 
 def _chunk_done(folder: Path, chunk: int, keys: list[str]) -> bool:
     path = folder / f"chunk_{chunk:05d}.json"
     try:
-        return json.loads(path.read_text()).get("keys") == keys
-    except (OSError, ValueError):
+        return read_json(path).get("keys") == keys
+    except (OSError, ValueError, AttributeError):
         return False
 
 
 def _compute_chunks(
-    folder, net, items, chunks, todo, levels, dtype, batch_clouds, num_workers, progress
-):
+    folder, net, inputs: PlaceInputs, chunks, todo, levels, dtype, batch_clouds, num_workers,
+    progress,
+):  # fmt: skip
     device = next(net.head.parameters()).device
     loader = DataLoader(
-        _CloudInputs(items, net.input_cfg),
+        inputs,
         batch_sampler=_chunk_batches([chunks[c] for c in todo], batch_clouds),
-        collate_fn=KPConvCollate(net.kpconv_cfg.pyramid(random_grid_rotation=False)),
+        collate_fn=Collate(net.kpconv_cfg.pyramid(random_grid_rotation=False)),
         num_workers=num_workers,
     )
     pending = {
@@ -215,11 +181,11 @@ def _compute_chunks(
             entry["left"] -= len(index)
             bar.update(len(index))
             if entry["left"] == 0:
-                _write_chunk(folder, c, [items[i][0] for i in chunks[c]], levels, entry, net)
+                _write_chunk(folder, c, [inputs.items[i][0] for i in chunks[c]], levels, entry)
                 del pending[c]
 
 
-def _write_chunk(folder: Path, chunk: int, keys: list[str], levels, entry, net: CGiSNet) -> None:
+def _write_chunk(folder: Path, chunk: int, keys: list[str], levels, entry) -> None:
     lengths = np.asarray(entry["lengths"], np.int64).reshape(len(keys), len(levels))
     for j, lvl in enumerate(levels):
         rows = np.concatenate(entry["rows"][lvl]) if entry["rows"][lvl] else np.zeros((0, 0))
@@ -227,15 +193,21 @@ def _write_chunk(folder: Path, chunk: int, keys: list[str], levels, entry, net: 
             raise RuntimeError(
                 f"chunk {chunk}: level {lvl} has {len(rows)} rows, expected {lengths[:, j].sum()}"
             )
-        _write_npy(folder / f"chunk_{chunk:05d}_level{lvl}.npy", rows)
-    _write_json(
+        atomic_save_npy(folder / f"chunk_{chunk:05d}_level{lvl}.npy", rows)
+    write_json(
         folder / f"chunk_{chunk:05d}.json",
         {"keys": keys, "levels": list(levels), "lengths": lengths.tolist()},
     )
 
 
 def write_cache_index(
-    folder: Path, keys: list[str], chunk_keyframes: int, levels, dtype: str, net: CGiSNet
+    folder: Path,
+    keys: list[str],
+    chunk_keyframes: int,
+    levels,
+    dtype: str,
+    net: CGiSNet,
+    pipeline: InputPipeline,
 ) -> Path:
     """Check every chunk is there and write `index.json` (the cache's 'complete' mark)."""
     chunks = []
@@ -252,10 +224,10 @@ def write_cache_index(
         "dtype": dtype,
         "chunks": chunks,
         "num_keyframes": len(keys),
-        "kpconv_config": kpconv_config_to_dict(net.kpconv_cfg),
-        "input_config": net.input_cfg.to_dict(),
+        "kpconv_config": config_dict(net.kpconv_cfg),
+        "input_config": pipeline.to_dict(),
     }
-    _write_json(folder / "index.json", doc)
+    write_json(folder / "index.json", doc)
     return folder / "index.json"
 
 
@@ -267,8 +239,12 @@ class FeatureCache:
         path = self.folder / "index.json"
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no such file (the cache is incomplete)")
-        doc = json.loads(path.read_text())
-        if doc.get("format") != CACHE_FORMAT or doc.get("fingerprint") != self.folder.name:
+        doc = read_json(path, "a feature-cache index")
+        if (
+            not isinstance(doc, dict)
+            or doc.get("format") != CACHE_FORMAT
+            or doc.get("fingerprint") != self.folder.name
+        ):
             raise FormatError(path, "format/fingerprint", f"{CACHE_FORMAT} of {self.folder.name}")
         self.levels: list[int] = [int(v) for v in doc["levels"]]
         self.dtype = str(doc["dtype"])
@@ -276,7 +252,7 @@ class FeatureCache:
         self._arrays: dict[tuple[str, int], np.ndarray] = {}
         self._where: dict[str, tuple[str, np.ndarray, np.ndarray]] = {}
         for name in doc["chunks"]:
-            meta = json.loads((self.folder / f"{name}.json").read_text())
+            meta = read_json(self.folder / f"{name}.json", "a feature-cache chunk")
             lengths = np.asarray(meta["lengths"], np.int64).reshape(
                 len(meta["keys"]), len(self.levels)
             )

@@ -1,166 +1,278 @@
-"""A small generic training plumbing both stages can share: seeded epoch batches (sharded for
-DDP), a sampler over a fixed batch list, DDP wrapping, and exact-resume checkpoints.
+"""The one training loop of both stages: device, DDP, threads, resume, best / last, metrics, curves,
+summary and the run record. A stage supplies only a `Task`: its model, its epoch and its validation.
 
-Exact resume rests on one rule: everything random in an epoch is a pure function of
-(seed, epoch, …) — the batch order here, the per-sample draws in the datasets — and the state that
-carries over between epochs (weights, optimiser, scheduler, RNG, epoch) is in the checkpoint.
+Per epoch e = 1 … `epochs`: `task.train_epoch(e)`, the scheduler steps, `task.validate(e)` every
+`val_every` epochs and after the last; the record (epoch, lr, the task's numbers) is appended to
+`metrics.jsonl`, the curves are redrawn, and the checkpoint is written — `best.pt` when the task's
+`best_metric` improved (or every epoch when the task cannot validate: then the last is kept),
+`epoch_XXXX.pt` every `checkpoint_every` epochs, then `last.pt`, last of all, so a run killed in
+between redoes the epoch and rewrites the same files. With `validate_untrained` the record of
+epoch 0 is the untrained model's validation.
+
+A run resumes from its `last.pt` and ends with bit-identical weights: everything random in an epoch
+is a pure function of (seed, epoch, …), and the checkpoint holds the weights, optimiser, scheduler,
+global RNG states and the epoch. It refuses to resume with a config that differs in anything but
+the fields that do not change what an epoch computes (`RESUMABLE`, plus the task's own).
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
-from torch import nn
+from tqdm import tqdm
 
-from cgisnet.kpconv.calibration import point_budget_batches
-from cgisnet.train.common import (
+from cgisnet.io.config import config_to_dict
+from cgisnet.io.errors import ConfigError
+from cgisnet.io.jsonio import write_json
+from cgisnet.io.layout import RunLayout
+from cgisnet.models.checkpoint import load_checkpoint, save_checkpoint
+from cgisnet.models.device import resolve_device
+from cgisnet.train.records import MetricsLog, plot_curves
+from cgisnet.train.runtime import (
     Distributed,
-    load_checkpoint,
+    barrier,
+    init_distributed,
     rng_state,
-    save_checkpoint,
     set_rng_state,
+    torch_threads,
 )
 
-logger = logging.getLogger(__name__)
+log = logging.getLogger(__name__)
 
 
-def epoch_batches(
-    sizes: np.ndarray,
-    limit: float,
-    seed: int,
-    epoch: int,
-    steps: int | None = None,
-    world_size: int = 1,
-    rank: int = 0,
-) -> list[list[int]]:
-    """This rank's batches (dataset indices) of one epoch, packed by the point budget.
+@dataclass(frozen=True)
+class LoopConfig:
+    """How long a run trains and what it runs on (both stages)."""
 
-    Clouds are visited in seeded permutations (seed, epoch, k), k = 0, 1, …, each packed by
-    `point_budget_batches`. `steps` = batches per rank (None = one pass over the data, cut to a
-    multiple of `world_size`); rank r takes every world_size-th batch from r, so all ranks run the
-    same number of steps (DDP needs it).
-    """
-    sizes = np.asarray(sizes, np.int64)
-    if len(sizes) == 0:
-        return []
-    wanted = None if steps is None else steps * world_size
-    batches: list[np.ndarray] = []
-    k = 0
-    while True:
-        order = np.random.default_rng([seed, epoch, k]).permutation(len(sizes))
-        batches += [order[b] for b in point_budget_batches(sizes[order], limit)]
-        k += 1
-        if wanted is None and len(batches) >= world_size:
-            batches = batches[: len(batches) - len(batches) % world_size]
-            break
-        if wanted is not None and len(batches) >= wanted:
-            batches = batches[:wanted]
-            break
-    return [b.tolist() for b in batches[rank::world_size]]
+    epochs: int = 60
+    """Epochs to train in total; a resumed run stops here too."""
+    val_every: int = 1
+    """Validate every this many epochs (and after the last)."""
+    checkpoint_every: int = 0
+    """Also keep `epoch_XXXX.pt` every this many epochs; 0 = only last / best."""
+    num_workers: int = 0
+    """DataLoader worker processes preparing the inputs (pyramids, neighbours)."""
+    num_threads: int | None = None
+    """torch intra-op CPU threads during the run (None = leave torch's setting). 1 is much faster
+    on a small shared CPU: OpenMP threads spin-wait when another process holds a core."""
+    seed: int = 0
+    """Seeds what the stage draws outside its data (weight init, batch order)."""
+
+    def __post_init__(self) -> None:
+        if self.epochs < 0 or self.val_every < 1 or self.checkpoint_every < 0:
+            raise ValueError("need epochs >= 0, val_every >= 1 and checkpoint_every >= 0")
+        if self.num_workers < 0 or (self.num_threads is not None and self.num_threads < 1):
+            raise ValueError("need num_workers >= 0 and num_threads >= 1 (or None)")
 
 
-def sequential_batches(
-    sizes: np.ndarray, limit: float, world_size: int = 1, rank: int = 0
-) -> list[list[int]]:
-    """Evaluation batches in dataset order (every cloud once), sharded over ranks."""
-    batches = point_budget_batches(np.asarray(sizes, np.int64), limit) if len(sizes) else []
-    return [b.tolist() for b in batches[rank::world_size]]
+RESUMABLE = ("loop.epochs", "loop.val_every", "loop.checkpoint_every", "loop.num_workers",
+             "loop.num_threads")  # fmt: skip
+"""Config fields a resumed run may change (they do not change what an epoch computes)."""
 
 
-class BatchList(torch.utils.data.Sampler[list[int]]):
-    """A batch sampler over a precomputed list of batches."""
+class Task(Protocol):
+    """What a stage plugs into the loop."""
 
-    def __init__(self, batches: list[list[int]]) -> None:
-        self.batches = batches
+    name: str
+    """The method's name (logs, summary)."""
+    best_metric: str
+    """The validation number whose increase makes an epoch the best (e.g. "val_miou")."""
+    curve_keys: tuple[str, ...]
+    """Metrics drawn in `curves.png`."""
+    validate_untrained: bool
+    """Validate once before training (recorded as epoch 0)."""
+    resumable: tuple[str, ...]
+    """Config fields, beside `RESUMABLE`, that a resumed run may change."""
+    optimizer: torch.optim.Optimizer
+    scheduler: Any
 
-    def __iter__(self) -> Iterator[list[int]]:
-        return iter(self.batches)
+    def setup(self, device: torch.device, dist: Distributed, resumed: dict | None) -> None:
+        """Build data, network, optimiser and scheduler (`resumed`: the checkpoint resumed from,
+        whose calibration the task may reuse)."""
 
-    def __len__(self) -> int:
-        return len(self.batches)
+    def can_validate(self) -> bool:
+        """Whether there is a validation split."""
 
+    def train_epoch(self, epoch: int) -> dict[str, Any]:
+        """Train one epoch (1-based); the numbers to record."""
 
-def unwrap(model: nn.Module) -> nn.Module:
-    """The module inside a DistributedDataParallel wrapper (or the model itself)."""
-    return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
+    def validate(self, epoch: int) -> dict[str, Any]:
+        """Validation numbers (every rank calls it; ranks without results return {})."""
 
+    def checkpoint_fields(self) -> dict[str, Any]:
+        """The network and everything needed to rebuild it alone."""
 
-def wrap_distributed(model: nn.Module, dist_info: Distributed, device: torch.device) -> nn.Module:
-    """DistributedDataParallel around `model` when the run is distributed, else `model`."""
-    if not dist_info.enabled:
-        return model
-    ids = [device.index] if device.type == "cuda" else None
-    return nn.parallel.DistributedDataParallel(model, device_ids=ids)
+    def load_checkpoint_fields(self, state: dict[str, Any]) -> None:
+        """Restore what `checkpoint_fields` saved (the weights being trained)."""
 
+    def check_resumable(self, state: dict[str, Any], path: Path) -> None:
+        """Refuse a checkpoint this task cannot continue (beyond the config comparison)."""
 
-def broadcast_buffers(model: nn.Module, dist_info: Distributed) -> None:
-    """Copy rank 0's buffers (BatchNorm running statistics) to every rank before evaluating."""
-    if dist_info.enabled:
-        import torch.distributed as dist
+    def run_info(self) -> dict[str, Any]:
+        """What the run record and every checkpoint hold besides the config (dataset, …)."""
 
-        for buf in unwrap(model).buffers():
-            dist.broadcast(buf, src=0)
-
-
-def all_reduce_sum(tensor: torch.Tensor, dist_info: Distributed) -> torch.Tensor:
-    """Sum of `tensor` over ranks (in place; no-op when not distributed)."""
-    if dist_info.enabled:
-        import torch.distributed as dist
-
-        dist.all_reduce(tensor, op=dist.ReduceOp.SUM)
-    return tensor
+    def summary(self) -> dict[str, Any]:
+        """Task numbers for the summary (calibration, counts, cache, …)."""
 
 
-def training_state(
-    model: nn.Module,
-    optimizer: torch.optim.Optimizer,
-    scheduler: Any,
-    epoch: int,
-    **extra: Any,
+def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(data, dict):
+        return {prefix[:-1]: data}
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        out.update(_flat(value, f"{prefix}{key}."))
+    return out
+
+
+def config_differences(old: dict, new: dict, allowed: Iterable[str]) -> list[str]:
+    """Dotted config fields that differ between two resolved configs, except `allowed`."""
+    a, b, allowed = _flat(old), _flat(new), set(allowed)
+    return sorted(k for k in set(a) | set(b) if k not in allowed and a.get(k) != b.get(k))
+
+
+def run_training(
+    task: Task,
+    config: Any,
+    loop: LoopConfig,
+    run_dir: str | Path,
+    device: str = "auto",
+    resume: bool = True,
+    progress: bool = True,
 ) -> dict[str, Any]:
-    """What a checkpoint holds to resume exactly: weights, optimiser, scheduler, RNG, epoch."""
-    return {
-        "model": unwrap(model).state_dict(),
-        "optimizer": optimizer.state_dict(),
-        "scheduler": scheduler.state_dict(),
+    """Train `task` into `run_dir` (resuming from its `last.pt` when `resume`); returns the summary
+    (also written to `summary.json`). `config` is the task's resolved config (recorded)."""
+    with torch_threads(loop.num_threads):
+        return _run(task, config_to_dict(config), loop, RunLayout(Path(run_dir)), device, resume,
+                    progress)  # fmt: skip
+
+
+def _run(task, config: dict, loop: LoopConfig, layout: RunLayout, device, resume, progress):
+    dev = resolve_device(device)
+    dist = init_distributed(dev)
+    if dev.type == "cuda":
+        torch.cuda.set_device(dev)
+    state = None
+    if resume and layout.last.is_file():
+        state = load_checkpoint(layout.last, map_location=dev)
+        diff = config_differences(state.get("config", {}), config, (*RESUMABLE, *task.resumable))
+        if diff:
+            raise ConfigError(
+                f"{layout.last}: cannot resume, the config differs in {', '.join(diff)} "
+                "(pass --no-resume to start over, or choose another --out)"
+            )
+    task.setup(dev, dist, state)
+    metrics = MetricsLog(layout.metrics)
+    best, best_epoch, start = -np.inf, None, 0
+    if state is not None:
+        task.check_resumable(state, layout.last)
+        task.load_checkpoint_fields(state)
+        task.optimizer.load_state_dict(state["optimizer"])
+        task.scheduler.load_state_dict(state["scheduler"])
+        set_rng_state(state["rng"])
+        start, best_epoch = int(state["epoch"]), state["best"]["epoch"]
+        best = -np.inf if state["best"]["value"] is None else float(state["best"]["value"])
+        log.info("resumed from %s after epoch %d", layout.last, start)
+    info = {**task.run_info(), "device": str(dev)}
+    if dist.is_main:
+        layout.root.mkdir(parents=True, exist_ok=True)
+        metrics.truncate_after(start if state is not None else -1)
+        write_json(layout.config, {"config": config, **info})
+    first = start + 1 if state is not None else (0 if task.validate_untrained else 1)
+    epoch_s: list[float] = []
+    bar = tqdm(range(first, loop.epochs + 1), desc=task.name, unit="epoch",
+               disable=not (progress and dist.is_main))  # fmt: skip
+    for epoch in bar:
+        record: dict[str, Any] = {"epoch": epoch, "lr": task.optimizer.param_groups[0]["lr"]}
+        if epoch > 0:
+            t0 = time.perf_counter()
+            record |= task.train_epoch(epoch)
+            task.scheduler.step()
+            epoch_s.append(time.perf_counter() - t0)
+            record["epoch_s"] = epoch_s[-1]
+        if epoch == 0 or epoch % loop.val_every == 0 or epoch == loop.epochs:
+            record |= task.validate(epoch)
+        value = record.get(task.best_metric)
+        improved = (value is not None and value > best) or not task.can_validate()
+        if improved:
+            best, best_epoch = (best if value is None else value), epoch
+        if dist.is_main:
+            metrics.append(record)
+            plot_curves(metrics.read(), task.curve_keys, layout.curves)
+            _save(layout, task, config, info, epoch, record, best, best_epoch, improved, loop)
+            log.info("%s epoch %d: %s", task.name, epoch, _line(record, task.best_metric, best))
+        barrier(dist)
+    return _summarise(task, layout, metrics.read() if dist.is_main else [], best_epoch, epoch_s,
+                      dist)  # fmt: skip
+
+
+def _save(layout, task, config, info, epoch, record, best, best_epoch, improved, loop) -> None:
+    state = {
+        **task.checkpoint_fields(),
+        **info,
+        "config": config,
+        "epoch": epoch,
+        "optimizer": task.optimizer.state_dict(),
+        "scheduler": task.scheduler.state_dict(),
         "rng": rng_state(),
-        "epoch": int(epoch),
-        **extra,
+        "best": {
+            "metric": task.best_metric,
+            "value": None if best == -np.inf else best,
+            "epoch": best_epoch,
+        },
+        "metrics": record,
     }
+    if improved:
+        save_checkpoint(layout.best, state)
+    if loop.checkpoint_every > 0 and epoch % loop.checkpoint_every == 0:
+        save_checkpoint(layout.epoch_checkpoint(epoch), state)
+    save_checkpoint(layout.last, state)
 
 
-def resume_from(
-    path: str | Path,
-    model: nn.Module,
-    optimizer: torch.optim.Optimizer,
-    scheduler: Any,
-    device: torch.device,
-) -> dict[str, Any]:
-    """Restore a `training_state` checkpoint into the given objects; returns the checkpoint."""
-    state = load_checkpoint(path, map_location=device)
-    for key in ("model", "optimizer", "scheduler", "rng", "epoch"):
-        if key not in state:
-            raise ValueError(f"{path}: {key}: expected a training checkpoint field")
-    unwrap(model).load_state_dict(state["model"])
-    optimizer.load_state_dict(state["optimizer"])
-    scheduler.load_state_dict(state["scheduler"])
-    set_rng_state(state["rng"])
-    logger.info("resumed from %s after epoch %d", path, state["epoch"])
-    return state
+def _line(record: dict, metric: str, best: float) -> str:
+    parts = [f"{k} {record[k]:.4f}" for k in ("loss", "train_loss") if k in record]
+    value = record.get(metric)
+    parts.append(f"{metric} {'-' if value is None else f'{value:.3f}'}")
+    if best != -np.inf:
+        parts.append(f"(best {best:.3f})")
+    return ", ".join(parts)
 
 
-def save_training_checkpoints(
-    out_dir: Path, state: dict[str, Any], is_best: bool, every: int = 0
-) -> None:
-    """`best.pt` when `is_best`, `epoch_XXXX.pt` every `every` epochs, then `last.pt` — last, so
-    a run killed in between redoes the epoch and rewrites the same files."""
-    if is_best:
-        save_checkpoint(out_dir / "best.pt", state)
-    if every > 0 and state["epoch"] % every == 0:
-        save_checkpoint(out_dir / f"epoch_{state['epoch']:04d}.pt", state)
-    save_checkpoint(out_dir / "last.pt", state)
+def _summarise(task, layout: RunLayout, records, best_epoch, epoch_s, dist) -> dict[str, Any]:
+    metric = task.best_metric
+    values = [(r["epoch"], r[metric]) for r in records if r.get(metric) is not None]
+    by_epoch = dict(values)
+    summary = {
+        "name": task.name,
+        "run": str(layout.root),
+        "rank": dist.rank,
+        "epochs": records[-1]["epoch"] if records else 0,
+        "best_metric": metric,
+        "best_epoch": best_epoch,
+        f"best_{metric}": by_epoch.get(best_epoch),
+        f"untrained_{metric}": by_epoch.get(0),
+        f"final_{metric}": values[-1][1] if values else None,
+        f"{metric}_per_epoch": [v for _, v in values],
+        "epoch_s_mean": float(np.mean(epoch_s)) if epoch_s else None,
+        "checkpoint_best": str(layout.best) if best_epoch is not None else None,
+        "checkpoint_last": str(layout.last),
+        **task.summary(),
+    }
+    if dist.is_main:
+        write_json(layout.summary, summary)
+        log.info(
+            "%s done: best %s %s at epoch %s (untrained %s, final %s) -> %s",
+            task.name, metric, _fmt(summary[f"best_{metric}"]), best_epoch,
+            _fmt(summary[f"untrained_{metric}"]), _fmt(summary[f"final_{metric}"]), layout.root,
+        )  # fmt: skip
+    return summary
+
+
+def _fmt(value: Any) -> str:
+    return "-" if value is None else f"{value:.3f}"

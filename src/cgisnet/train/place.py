@@ -4,20 +4,18 @@ SPEC Part 2 C–D with this project's choices (Part 3 items 4, 7): tuples of anc
 6 negatives + n* (`data.tuples`), the lazy quadruplet loss, Adam (lr 1e-4, weight decay 1e-3,
 × 0.9 per epoch). The frozen encoder's taps are computed once per keyframe and cached on disk
 (`train.feature_cache`), so an epoch costs only the head. Unlike the official code, Recall@1 on
-the val split is measured every epoch (with the paper's protocol and the builder's val database)
-and the best checkpoint is kept; epoch 0 in `metrics.jsonl` is the untrained head.
+the val split is measured every epoch (the same evaluation as `cgisnet evaluate`, on the builder's
+val ground truth) and the best checkpoint is kept; epoch 0 is the untrained head.
 
-Outputs in the run folder: `config.json`, `last.pt` / `best.pt` (head, encoder, optimiser,
-scheduler, RNG, epoch, every config — enough to rebuild the network alone with
-`models.cgisnet.load_place_describer`), `metrics.jsonl`, `curves.png`, `summary.json`.
-A re-run resumes from `last.pt` and ends with bit-identical weights (tuples are seeded per
-(epoch, step)). Under `torchrun` the steps of an epoch are shared among the ranks (DDP).
+The loop, resume and outputs are `train.loop`'s; a checkpoint holds enough to rebuild the network
+alone (`models.describer.load_place_describer`). Tuples are seeded per (epoch, step), so a re-run
+resumes from `last.pt` and ends with bit-identical weights. Under `torchrun` the steps of an epoch
+are shared among the ranks (DDP).
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import time
 from pathlib import Path
@@ -27,43 +25,48 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from cgisnet.atomic import atomic_write_bytes
+from cgisnet.io.errors import InputError
 from cgisnet.losses.deformable import deformable_regularizer
 from cgisnet.losses.place import lazy_quadruplet_loss, lazy_triplet_loss
-from cgisnet.models.cgisnet import CGiSNet
-from cgisnet.train.common import (
-    Distributed,
-    MetricsLog,
-    init_distributed,
-    load_checkpoint,
-    plot_curves,
-    resolve_device,
-    rng_state,
-    save_checkpoint,
-    set_rng_state,
-    torch_threads,
-)
+from cgisnet.models.checkpoint import place_checkpoint_fields
+from cgisnet.models.describer import PlaceDescriber
+from cgisnet.retrieval.describe import describe_keyframes
+from cgisnet.retrieval.evaluate import ProtocolConfig, evaluate_descriptors
 from cgisnet.train.feature_cache import FeatureCache, build_feature_cache, write_cache_index
-from cgisnet.train.loop import all_reduce_sum
+from cgisnet.train.loop import run_training
 from cgisnet.train.place_data import (
-    PlaceData,
+    CachedHead,
     build_network,
     open_place_data,
     step_batches,
     step_keys,
-    validate,
 )
-from cgisnet.train.presets_place import PlaceTrainConfig
+from cgisnet.train.presets_place import PlaceConfig
+from cgisnet.train.runtime import all_reduce_sum, barrier
 
 log = logging.getLogger(__name__)
 
-__all__ = ["PlaceTrainConfig", "train_place"]
+__all__ = ["PlaceConfig", "PlaceTask", "train_place"]
 
-RESUMABLE_FIELDS = ("epochs", "num_workers", "num_threads", "val_every", "cache_dir")
-"""Config fields a resumed run may change."""
+VAL_PROTOCOL = ProtocolConfig(ks=(1, 2, 3), store_k=3)
+"""Validation: the evaluation of `cgisnet evaluate`, reporting the paper's Recall@1/2/3."""
 
 
-def encoder_sha(net: CGiSNet) -> str:
+def train_place(
+    dataset_dir: str | Path,
+    out_dir: str | Path,
+    cfg: PlaceConfig,
+    stage1_checkpoint: str | Path | None = None,
+    device: str = "auto",
+    resume: bool = True,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Train stage 2 into `out_dir`; returns (and writes to `summary.json`) the run's summary."""
+    task = PlaceTask(Path(dataset_dir), Path(out_dir), cfg, stage1_checkpoint, progress)
+    return run_training(task, cfg, cfg.loop, out_dir, device, resume, progress)
+
+
+def encoder_sha(net) -> str:
     h = hashlib.sha256()
     for name, t in sorted(net.encoder.state_dict().items()):
         h.update(name.encode())
@@ -71,259 +74,178 @@ def encoder_sha(net: CGiSNet) -> str:
     return h.hexdigest()[:16]
 
 
-def _tuple_loss(desc: torch.Tensor, rows: torch.Tensor, cfg: PlaceTrainConfig) -> torch.Tensor:
+def tuple_loss(desc: torch.Tensor, rows: torch.Tensor, cfg: PlaceConfig) -> torch.Tensor:
     """(T,) losses of tuples whose members (T, 1+P+N+1) index rows of `desc`."""
     x = desc[rows]
-    p, n = cfg.num_positives, cfg.num_negatives
+    p, n = cfg.tuples.num_positives, cfg.tuples.num_negatives
     anchor, pos, neg, other = x[:, 0], x[:, 1 : 1 + p], x[:, 1 + p : 1 + p + n], x[:, -1]
-    if cfg.loss == "lazy_triplet":
-        return lazy_triplet_loss(anchor, pos, neg, cfg.margin)
-    return lazy_quadruplet_loss(anchor, pos, neg, other, cfg.margin, cfg.second_margin)
+    if cfg.loss.kind == "lazy_triplet":
+        return lazy_triplet_loss(anchor, pos, neg, cfg.loss.margin)
+    return lazy_quadruplet_loss(anchor, pos, neg, other, cfg.loss.margin, cfg.loss.second_margin)
 
 
-def train_epoch(
-    net: CGiSNet,
-    model: torch.nn.Module,
-    data: PlaceData,
-    cache: FeatureCache | None,
-    cfg: PlaceTrainConfig,
-    epoch: int,
-    optimiser: torch.optim.Optimizer,
-    device: torch.device,
-    rank: int = 0,
-    world_size: int = 1,
-    progress: bool = True,
-) -> dict[str, float]:
-    """One epoch; `model` is what receives the gradients (the head, the whole net, or DDP of it)."""
-    start = time.perf_counter()
-    tuples = data.sampler.epoch_tuples(epoch, cfg.max_tuples_per_epoch)
-    steps = [
-        tuples[i : i + cfg.tuples_per_step] for i in range(0, len(tuples), cfg.tuples_per_step)
-    ]
-    if world_size > 1:  # every rank takes the same number of steps (DDP all-reduces each)
-        steps = steps[: len(steps) // world_size * world_size][rank::world_size]
-    net.train()
-    losses, active = [], 0
-    batches = step_batches(net, data, steps, cache is None, cfg.num_workers)
-    bar = tqdm(steps, desc=f"epoch {epoch}", unit="step", disable=not progress, leave=False)
-    for group, batch in zip(bar, batches, strict=True):
-        members = [t.members() for t in group]
-        keys = step_keys(data.sampler, group)  # the order of the uncached batch's clouds
-        row = {k: r for r, k in enumerate(keys)}
-        rows = torch.tensor(
-            [[row[data.sampler.keys[i]] for i in m] for m in members], device=device
+class PlaceTask:
+    """Stage 2 as a `train.loop.Task`."""
+
+    best_metric = "val_recall_at_1"
+    curve_keys = ("loss", "val_recall_at_1", "active_fraction", "lr")
+    validate_untrained = True
+    resumable = ("cache.dir",)
+
+    def __init__(self, dataset: Path, out: Path, cfg: PlaceConfig, stage1, progress: bool) -> None:
+        self.dataset, self.out, self.cfg, self.progress = dataset, out, cfg, progress
+        self.stage1 = None if stage1 is None else Path(stage1)
+        self.name = cfg.name
+        self.cache: FeatureCache | None = None
+        self.cache_s = 0.0
+
+    def setup(self, device, dist, resumed: dict | None) -> None:
+        cfg = self.cfg
+        self.device, self.dist = device, dist
+        self.data = open_place_data(self.dataset, cfg)
+        net, self.pipeline = build_network(cfg, self.stage1, self.data)
+        self.net = net.to(device)
+        self.sha = encoder_sha(self.net)
+        trainable = self.net if self.net.train_encoder else self.net.head
+        self.optimizer = torch.optim.Adam(
+            trainable.parameters(), lr=cfg.optimiser.lr, weight_decay=cfg.optimiser.weight_decay
         )
-        if cache is not None:
-            levels, lengths = cache.taps(keys, device)
-            desc = model(levels, lengths)
-        else:
-            batch = batch.to(device)
-            desc = model(batch) if net.train_encoder else model(net.encode(batch), batch.lengths)
-        per_tuple = _tuple_loss(desc, rows, cfg)
-        loss = per_tuple.mean()
-        if net.train_encoder and cfg.deform_regularizer:
-            loss = loss + deformable_regularizer(
-                net.encoder, net.kpconv_cfg.deform_fitting_power, net.kpconv_cfg.repulse_extent
-            ).to(device)
-        optimiser.zero_grad(set_to_none=True)
-        loss.backward()
-        optimiser.step()
-        losses.append(float(per_tuple.detach().sum()))
-        active += int((per_tuple.detach() > 0).sum())
-        bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
-    counts = [float(np.sum(losses)), active, sum(len(g) for g in steps), len(steps)]
-    totals = torch.tensor(counts, dtype=torch.float64, device=device)
-    # every rank's tuples, not rank 0's alone
-    totals = all_reduce_sum(totals, Distributed(rank, world_size))
-    loss_sum, active_sum, num_tuples, num_steps = totals.tolist()
-    n = max(num_tuples, 1)
-    return {
-        "loss": loss_sum / n,
-        "active_fraction": active_sum / n,
-        "tuples": int(num_tuples),
-        "steps": int(num_steps),
-        "epoch_s": time.perf_counter() - start,
-    }
-
-
-def _prepare_cache(net, data, cfg, run_dir, dist, progress) -> tuple[FeatureCache, float]:
-    start = time.perf_counter()
-    root = Path(cfg.cache_dir) if cfg.cache_dir else run_dir / "feature_cache"
-    items = [(k, data.paths[k]) for k in data.cache_keys]
-    levels = sorted(set(cfg.head_levels))
-    folder = build_feature_cache(
-        root, net, items, levels, data.dataset_id, cfg.cache_dtype, cfg.cache_chunk_keyframes,
-        cfg.batch_clouds, cfg.num_workers, dist.rank, dist.world_size, progress and dist.is_main,
-    )  # fmt: skip
-    if dist.enabled:
-        torch.distributed.barrier()
-        if dist.is_main:
-            keys = [k for k, _ in items]
-            write_cache_index(folder, keys, cfg.cache_chunk_keyframes, levels, cfg.cache_dtype, net)
-        torch.distributed.barrier()
-    cache = FeatureCache(folder, net.kpconv_cfg.num_levels)
-    log.info(
-        "encoder cache %s: %d keyframes, %.2f MB per keyframe (%s)",
-        folder, len(cache), cache.disk_bytes() / max(len(cache), 1) / 2**20, cfg.cache_dtype,
-    )  # fmt: skip
-    return cache, time.perf_counter() - start
-
-
-def _checkpoint(net, cfg, epoch, optimiser, scheduler, extra) -> dict[str, Any]:
-    return {
-        **net.checkpoint_fields(),
-        "epoch": epoch,
-        "optimizer": optimiser.state_dict(),
-        "scheduler": scheduler.state_dict(),
-        "rng": rng_state(),
-        "place_train_config": cfg.to_dict(),
-        **extra,
-    }
-
-
-def _check_resumable(state: dict, cfg: PlaceTrainConfig, sha: str, path: Path) -> None:
-    old = dict(state.get("place_train_config", {}))
-    new = cfg.to_dict()
-    diff = sorted(
-        k for k in set(old) | set(new) if k not in RESUMABLE_FIELDS and old.get(k) != new.get(k)
-    )
-    if diff:
-        raise ValueError(f"{path}: made with another config (differs in {diff}); use --no-resume")
-    if not cfg.train_encoder and state.get("encoder_sha") != sha:
-        raise ValueError(f"{path}: made with another stage-1 encoder; use --no-resume")
-
-
-def train_place(
-    dataset_dir: str | Path,
-    out_dir: str | Path,
-    cfg: PlaceTrainConfig,
-    stage1_checkpoint: str | Path | None = None,
-    device: str = "auto",
-    resume: bool = True,
-    progress: bool = True,
-) -> dict[str, Any]:
-    """Train stage 2; returns (and writes to `summary.json`) the run's summary."""
-    with torch_threads(cfg.num_threads):
-        return _train(dataset_dir, Path(out_dir), cfg, stage1_checkpoint, device, resume, progress)
-
-
-def _train(dataset_dir, run_dir: Path, cfg, stage1_checkpoint, device, resume, progress) -> dict:
-    dev = resolve_device(device)
-    dist = init_distributed(dev)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    data = open_place_data(dataset_dir, cfg)
-    net = build_network(cfg, stage1_checkpoint, data).to(dev)
-    sha = encoder_sha(net)
-    trainable = net if net.train_encoder else net.head
-    optimiser = torch.optim.Adam(trainable.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    scheduler = torch.optim.lr_scheduler.ExponentialLR(optimiser, gamma=cfg.lr_decay)
-    model: torch.nn.Module = trainable
-    if dist.enabled:
-        ids = [dev.index] if dev.type == "cuda" else None
-        model = torch.nn.parallel.DistributedDataParallel(trainable, device_ids=ids)
-    metrics = MetricsLog(run_dir / "metrics.jsonl")
-    extra = {
-        "encoder_sha": sha,
-        "stage1_checkpoint": None if stage1_checkpoint is None else str(stage1_checkpoint),
-        "dataset": str(Path(dataset_dir).resolve()),
-        "dataset_id": data.dataset_id,
-    }
-    if dist.is_main:
-        doc = {"place_train_config": cfg.to_dict(), **extra, **net.config()}
-        atomic_write_bytes(
-            run_dir / "config.json", json.dumps(doc, indent=2, sort_keys=True).encode()
+        self.scheduler = torch.optim.lr_scheduler.ExponentialLR(
+            self.optimizer, gamma=cfg.optimiser.lr_decay
         )
-    cache, cache_s = (None, 0.0)
-    if cfg.use_cache:
-        cache, cache_s = _prepare_cache(net, data, cfg, run_dir, dist, progress)
-
-    start_epoch, best, best_epoch = 0, -1.0, -1
-    last = run_dir / "last.pt"
-    last_loaded = resume and last.is_file()
-    if last_loaded:
-        state = load_checkpoint(last, map_location=dev)
-        _check_resumable(state, cfg, sha, last)
-        net.head.load_state_dict(state["head"])
-        if net.train_encoder:
-            net.encoder.load_state_dict(state["encoder"])
-        optimiser.load_state_dict(state["optimizer"])
-        scheduler.load_state_dict(state["scheduler"])
-        set_rng_state(state["rng"])
-        start_epoch, best, best_epoch = (
-            int(state["epoch"]),
-            state["best_val_recall_at_1"],
-            state["best_epoch"],
-        )
-        if dist.is_main:
-            metrics.truncate_after(start_epoch)
-        log.info("resumed from %s at epoch %d", last, start_epoch)
-    else:
-        if dist.is_main:
-            metrics.path.unlink(missing_ok=True)
-    epoch_times: list[float] = []
-    first = start_epoch + 1 if last_loaded else 0  # epoch 0 = the untrained head
-    for epoch in range(first, cfg.epochs + 1):
-        record: dict[str, Any] = {"epoch": epoch, "lr": optimiser.param_groups[0]["lr"]}
-        if epoch > 0:
-            stats = train_epoch(net, model, data, cache, cfg, epoch, optimiser, dev, dist.rank, dist.world_size, progress and dist.is_main)  # fmt: skip
-            scheduler.step()
-            record.update(stats)
-            epoch_times.append(stats["epoch_s"])
-        if dist.is_main and (epoch % cfg.val_every == 0 or epoch == cfg.epochs):
-            record.update(validate(net, data, cache, cfg, dev))
-        if dist.is_main:
-            r1 = record.get("val_recall_at_1")
-            if r1 is not None and r1 > best:
-                best, best_epoch = r1, epoch
-            elif not data.val_keyframes:  # no val split: the last epoch is the one kept
-                best_epoch = epoch
-            info = {
-                **extra,
-                "best_val_recall_at_1": best,
-                "best_epoch": best_epoch,
-                "metrics": record,
-            }
-            state = _checkpoint(net, cfg, epoch, optimiser, scheduler, info)
-            save_checkpoint(last, state)
-            if best_epoch == epoch:
-                save_checkpoint(run_dir / "best.pt", state)
-            metrics.append(record)
-            log.info(
-                "epoch %d: loss %s, val R@1 %s (best %.3f at %d)",
-                epoch, f"{record['loss']:.4f}" if "loss" in record else "-",
-                f"{r1:.3f}" if r1 is not None else "-", best, best_epoch,
-            )  # fmt: skip
+        self.model: torch.nn.Module = trainable
         if dist.enabled:
-            torch.distributed.barrier()
-    records = metrics.read()
-    summary = {
-        "rank": dist.rank,
-        "run": str(run_dir),
-        "preset_name": cfg.name,
-        "epochs": cfg.epochs,
-        "best_epoch": best_epoch,
-        "best_val_recall_at_1": best,
-        "untrained_val_recall_at_1": next((r.get("val_recall_at_1") for r in records if r["epoch"] == 0), None),
-        "final_val_recall_at_1": records[-1].get("val_recall_at_1") if records else None,
-        "epoch_s_mean": float(np.mean(epoch_times)) if epoch_times else None,
-        "skipped_anchors": data.sampler.skipped,
-        "anchors": len(data.sampler),
-        "cache": None if cache is None else {
-            "folder": str(cache.folder),
-            "dtype": cfg.cache_dtype,
-            "keyframes": len(cache),
-            "bytes": cache.disk_bytes(),
-            "mb_per_keyframe": cache.disk_bytes() / max(len(cache), 1) / 2**20,
-            "prepare_s": cache_s,
-        },
-        "checkpoint_best": str(run_dir / "best.pt"),
-        "checkpoint_last": str(last),
-    }  # fmt: skip
-    if dist.is_main:
-        plot_curves(
-            records, ["loss", "val_recall_at_1", "active_fraction", "lr"], run_dir / "curves.png"
-        )
-        atomic_write_bytes(
-            run_dir / "summary.json", json.dumps(summary, indent=2, sort_keys=True).encode()
-        )
-    return summary
+            ids = [device.index] if device.type == "cuda" else None
+            self.model = torch.nn.parallel.DistributedDataParallel(trainable, device_ids=ids)
+        if cfg.cache.enabled:
+            self._prepare_cache()
+
+    def _prepare_cache(self) -> None:
+        cfg, dist, net = self.cfg, self.dist, self.net
+        start = time.perf_counter()
+        root = Path(cfg.cache.dir) if cfg.cache.dir else self.out / "feature_cache"
+        items = [(k, self.data.paths[k]) for k in self.data.cache_keys]
+        levels = sorted(set(cfg.head.levels))
+        folder = build_feature_cache(
+            root, net, self.pipeline, items, levels, self.data.manifest.dataset_id,
+            cfg.cache.dtype, cfg.cache.chunk_keyframes, cfg.batch_clouds, cfg.loop.num_workers,
+            dist.rank, dist.world_size, self.progress and dist.is_main,
+        )  # fmt: skip
+        if dist.enabled:
+            barrier(dist)
+            if dist.is_main:
+                keys = [k for k, _ in items]
+                write_cache_index(folder, keys, cfg.cache.chunk_keyframes, levels, cfg.cache.dtype,
+                                  net, self.pipeline)  # fmt: skip
+            barrier(dist)
+        self.cache = FeatureCache(folder, net.kpconv_cfg.num_levels)
+        self.cache_s = time.perf_counter() - start
+        log.info(
+            "encoder cache %s: %d keyframes, %.2f MB per keyframe (%s)", folder, len(self.cache),
+            self.cache.disk_bytes() / max(len(self.cache), 1) / 2**20, cfg.cache.dtype,
+        )  # fmt: skip
+
+    def can_validate(self) -> bool:
+        return bool(self.data.val_keyframes)
+
+    def train_epoch(self, epoch: int) -> dict[str, Any]:
+        """One epoch; `self.model` receives the gradients (the head, the whole net, or DDP)."""
+        cfg, net, data, dist = self.cfg, self.net, self.data, self.dist
+        tuples = data.sampler.epoch_tuples(epoch, cfg.max_tuples_per_epoch)
+        per = cfg.tuples_per_step
+        steps = [tuples[i : i + per] for i in range(0, len(tuples), per)]
+        if dist.world_size > 1:  # every rank takes the same number of steps (DDP all-reduces each)
+            steps = steps[: len(steps) // dist.world_size * dist.world_size][
+                dist.rank :: dist.world_size
+            ]
+        net.train()
+        losses, active = [], 0
+        batches = step_batches(net, self.pipeline, data, steps, self.cache is None,
+                               cfg.loop.num_workers)  # fmt: skip
+        show = self.progress and dist.is_main
+        bar = tqdm(steps, desc=f"epoch {epoch}", unit="step", disable=not show, leave=False)
+        for group, batch in zip(bar, batches, strict=True):
+            keys = step_keys(data.sampler, group)  # the order of the uncached batch's clouds
+            row = {k: r for r, k in enumerate(keys)}
+            members = [[row[data.sampler.keys[i]] for i in t.members()] for t in group]
+            rows = torch.tensor(members, device=self.device)
+            if self.cache is not None:
+                levels, lengths = self.cache.taps(keys, self.device)
+                desc = self.model(levels, lengths)
+            else:
+                batch = batch.to(self.device)
+                desc = self.model(batch) if net.train_encoder else self.model(
+                    net.encode(batch), batch.lengths)  # fmt: skip
+            per_tuple = tuple_loss(desc, rows, cfg)
+            loss = per_tuple.mean()
+            if net.train_encoder and cfg.encoder.deform_regularizer:
+                k = net.kpconv_cfg
+                reg = deformable_regularizer(net.encoder, k.deform_fitting_power, k.repulse_extent)
+                loss = loss + reg.to(self.device)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            losses.append(float(per_tuple.detach().sum()))
+            active += int((per_tuple.detach() > 0).sum())
+            bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
+        counts = [float(np.sum(losses)), active, sum(len(g) for g in steps), len(steps)]
+        totals = torch.tensor(counts, dtype=torch.float64, device=self.device)
+        loss_sum, active_sum, num_tuples, num_steps = all_reduce_sum(totals, dist).tolist()
+        n = max(num_tuples, 1)
+        return {"loss": loss_sum / n, "active_fraction": active_sum / n,
+                "tuples": int(num_tuples), "steps": int(num_steps)}  # fmt: skip
+
+    def validate(self, epoch: int) -> dict[str, Any]:
+        """Recall@1/2/3 on the val split (rank 0 only; the others return {})."""
+        if not self.dist.is_main or not self.data.val_keyframes:
+            return {}
+        start = time.perf_counter()
+        cfg, data = self.cfg, self.data
+        if self.cache is not None:
+            describer, batch = CachedHead(self.net, self.cache, cfg.name), 4 * cfg.batch_clouds
+        else:
+            describer = PlaceDescriber(self.net, self.pipeline, cfg.name, cfg.batch_clouds)
+            batch = cfg.batch_clouds
+        x, _ = describe_keyframes(describer, data.manifest, data.val_keyframes, batch, False)
+        results = evaluate_descriptors(
+            x, data.val_keyframes, data.val_truth, method=cfg.name,
+            dataset={"root": data.manifest.root.as_posix(), "split": cfg.val_split},
+            cfg=VAL_PROTOCOL,
+        )  # fmt: skip
+        out = {f"val_recall_at_{k}": float(v) for k, v in results["recall_at_k"].items()}
+        out["val_s"] = time.perf_counter() - start
+        return out
+
+    def checkpoint_fields(self) -> dict[str, Any]:
+        return place_checkpoint_fields(self.net, self.pipeline, self.cfg.name)
+
+    def load_checkpoint_fields(self, state: dict[str, Any]) -> None:
+        self.net.head.load_state_dict(state["head"])
+        if self.net.train_encoder:
+            self.net.encoder.load_state_dict(state["encoder"])
+
+    def check_resumable(self, state: dict[str, Any], path: Path) -> None:
+        if not self.net.train_encoder and state.get("encoder_sha") != self.sha:
+            raise InputError(f"{path}: made with another stage-1 encoder; use --no-resume")
+
+    def run_info(self) -> dict[str, Any]:
+        return {
+            "stage": "place",
+            "encoder_sha": self.sha,
+            "stage1_checkpoint": None if self.stage1 is None else str(self.stage1),
+            "dataset": str(self.dataset.resolve()),
+            "dataset_id": self.data.manifest.dataset_id,
+        }
+
+    def summary(self) -> dict[str, Any]:
+        cache = self.cache
+        return {
+            "skipped_anchors": self.data.sampler.skipped,
+            "anchors": len(self.data.sampler),
+            "cache": None if cache is None else {
+                "folder": str(cache.folder), "dtype": self.cfg.cache.dtype,
+                "keyframes": len(cache), "bytes": cache.disk_bytes(),
+                "mb_per_keyframe": cache.disk_bytes() / max(len(cache), 1) / 2**20,
+                "prepare_s": self.cache_s,
+            },
+        }  # fmt: skip

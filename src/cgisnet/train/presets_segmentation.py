@@ -1,96 +1,98 @@
-"""Stage-1 configuration (`SegmentationTrainConfig`) and its presets, as data.
+"""Stage-1 configuration (`SegmentationConfig`, nested) and its presets, as data.
 
 | preset | network | what it is |
 |---|---|---|
-| `paper` | `preset("paper")` | SPEC B.3: SGD 1e-2 / 0.98, wd 1e-3, × 0.1 per 150 epochs, 500 epochs, batch ≈ 8 |
-| `small` | `preset("small")` | CPU minutes on the synthetic world (`cgisnet demo`): 8 cm grid, short epochs |
+| `paper` | `models.config.PRESETS["paper"]` | SPEC B.3: SGD 1e-2 / 0.98, wd 1e-3, × 0.1 per 150 epochs, 500 epochs, batch ≈ 8 |
+| `small` | `models.config.PRESETS["small"]` | CPU minutes on the synthetic world (`cgisnet demo`): 8 cm grid, short epochs |
 
 The learning rate, momentum, weight decay and clipping of `small` are the paper's (they learn on
 the synthetic world); only the schedule (12 epochs of 50 steps, LR × 0.9 per epoch), batch (≈ 4
 clouds), point cap (3,000) and CPU use (1 torch thread + 2 loader workers: 2 cores) are scaled.
+Stage 1 without colour: `--set input.use_colour=false` (the network then takes [1]).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from typing import Any
+from dataclasses import dataclass, field, replace
 
-from cgisnet.models.config import KPConvConfig, preset
+from cgisnet.data.inputs import InputConfig
+from cgisnet.models.config import PRESETS as NETWORKS
+from cgisnet.models.config import KPConvConfig
+from cgisnet.train.loop import LoopConfig
 
 
 @dataclass(frozen=True)
-class SegmentationTrainConfig:
-    """Stage-1 optimisation and data settings (the network is a separate `KPConvConfig`; the
-    offsets' LR multiplier is its `deform_lr_factor`)."""
+class SGDConfig:
+    """Stage-1 optimiser (SPEC B.3); the offsets' LR multiplier is the network's
+    `deform_lr_factor`."""
 
-    epochs: int = 500
-    """Epochs to train in total (SPEC B.3: max_epoch = 500); a resumed run stops here too."""
+    lr: float = 1e-2
+    """SGD learning rate."""
+    momentum: float = 0.98
+    """SGD momentum."""
+    weight_decay: float = 1e-3
+    """SGD weight decay (base default)."""
+    lr_decay_per_epoch: float = 0.1 ** (1 / 150)
+    """LR multiplier after every epoch (× 0.1 every 150 epochs)."""
+    grad_clip_value: float | None = 100.0
+    """Clip gradients by value (`clip_grad_value_`); None = no clipping."""
+
+
+@dataclass(frozen=True)
+class SegmentationBatchConfig:
+    """How stage-1 batches are made."""
+
     epoch_steps: int | None = 500
     """Optimiser steps per epoch (per rank); None = one pass over the train split. SPEC B.3: the
     real value is UNCONFIRMED (git holds the debug value 10; KPConv's default is 500)."""
     batch_num: float = 8.0
     """Target mean clouds per batch; the point budget is calibrated to it ("batch 8")."""
-    lr: float = 1e-2
-    """SGD learning rate (SPEC B.3)."""
-    momentum: float = 0.98
-    """SGD momentum (SPEC B.3)."""
-    weight_decay: float = 1e-3
-    """SGD weight decay (SPEC B.3, base default)."""
-    lr_decay_per_epoch: float = 0.1 ** (1 / 150)
-    """LR multiplier after every epoch (× 0.1 every 150 epochs)."""
-    grad_clip_value: float | None = 100.0
-    """Clip gradients by value (`clip_grad_value_`); None = no clipping."""
-    max_in_points: int | None = None
-    """Random point cap per cloud; None = calibrate as the 80th percentile of train sizes."""
     neighbor_untouched_ratio: float = 0.9
     """Neighbour limits keep this fraction of neighbourhoods uncut (SPEC A.7)."""
     calibration_clouds: int = 300
     """Train clouds (seeded subset) used to calibrate the neighbour limits."""
     random_grid_rotation: bool = True
-    """Randomly rotated pooling grids in training (SPEC A.7); evaluation never rotates."""
-    num_workers: int = 0
-    """DataLoader worker processes (pyramids and neighbours are built there)."""
-    seed: int = 0
-    """Seeds batch order, point caps and grid rotations, as pure functions of (seed, epoch)."""
-    device: str = "auto"
-    """`auto` (CUDA if available), `cpu` or `cuda[:i]`."""
-    checkpoint_every: int = 50
-    """Also keep `epoch_XXXX.pt` every this many epochs (SPEC B.3: 50); 0 = only last/best."""
-    num_threads: int | None = None
-    """torch intra-op CPU threads during the run (None = leave torch's setting). 1 is much faster
-    on a small shared CPU: OpenMP threads spin-wait when another process holds a core."""
+    """Randomly rotated pooling grids in training (SPEC A.7); validation never rotates."""
+
+    def __post_init__(self) -> None:
+        if self.epoch_steps is not None and self.epoch_steps < 1:
+            raise ValueError(f"epoch_steps must be >= 1 or null, got {self.epoch_steps}")
+        if self.batch_num < 1 or self.calibration_clouds < 1:
+            raise ValueError("need batch_num >= 1 and calibration_clouds >= 1")
 
 
-RESUMABLE_CHANGES: tuple[str, ...] = (
-    "epochs", "num_workers", "device", "checkpoint_every", "num_threads",
-)  # fmt: skip
-"""Fields a resumed run may change (they do not change what an epoch computes)."""
+@dataclass(frozen=True)
+class SegmentationConfig:
+    """Everything stage 1 depends on."""
 
-PRESETS: dict[str, tuple[SegmentationTrainConfig, str]] = {
-    "paper": (SegmentationTrainConfig(), "paper"),
-    "small": (
-        SegmentationTrainConfig(
-            epochs=12,
-            epoch_steps=50,
-            batch_num=4.0,
-            lr_decay_per_epoch=0.9,
-            max_in_points=3000,
-            calibration_clouds=60,
-            checkpoint_every=0,
-            num_workers=2,
-            num_threads=1,
-        ),
-        "small",
+    name: str = "stage 1 (paper)"
+    """The run's name in logs and summaries."""
+    network: KPConvConfig = field(default_factory=KPConvConfig)
+    """The KP-FCNN; its `in_features_dim` follows `input.use_colour`."""
+    input: InputConfig = field(default_factory=lambda: InputConfig(max_points=None))
+    """Point cap (None: the 80th percentile of the train clouds, SPEC A.7), colour, data seed
+    (point caps and grid rotations, drawn per (epoch, cloud))."""
+    optimiser: SGDConfig = field(default_factory=SGDConfig)
+    """SGD and its schedule."""
+    batches: SegmentationBatchConfig = field(default_factory=SegmentationBatchConfig)
+    """Steps per epoch, batch size, calibration."""
+    loop: LoopConfig = field(default_factory=lambda: LoopConfig(epochs=500, checkpoint_every=50))
+    """Epochs, checkpoints, CPU use; `loop.seed` seeds the batch order and calibration subset."""
+
+    def resolved_network(self) -> KPConvConfig:
+        """The network with the input width of `input.use_colour`."""
+        return replace(self.network, in_features_dim=self.input.in_features_dim)
+
+
+PRESETS: dict[str, SegmentationConfig] = {
+    "paper": SegmentationConfig(network=NETWORKS["paper"]),
+    "small": SegmentationConfig(
+        name="stage 1 (small)",
+        network=NETWORKS["small"],
+        input=InputConfig(max_points=3000),
+        optimiser=SGDConfig(lr_decay_per_epoch=0.9),
+        batches=SegmentationBatchConfig(epoch_steps=50, batch_num=4.0, calibration_clouds=60),
+        loop=LoopConfig(epochs=12, checkpoint_every=0, num_workers=2, num_threads=1),
     ),
 }
-"""name → (training config, KPConv preset name)."""
-
-
-def segmentation_preset(
-    name: str, **overrides: Any
-) -> tuple[SegmentationTrainConfig, KPConvConfig]:
-    """A named preset: (training config with `overrides` replaced, its network config)."""
-    if name not in PRESETS:
-        raise KeyError(f"unknown stage-1 preset {name!r}; choose from {sorted(PRESETS)}")
-    cfg, net = PRESETS[name]
-    return replace(cfg, **overrides), preset(net)
+"""Named stage-1 configurations."""

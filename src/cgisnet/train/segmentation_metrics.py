@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from cgisnet.atomic import atomic_save_png
-from cgisnet.scannet.labels import BENCHMARK_CLASS_NAMES
+from cgisnet.io.atomic import atomic_save_png
+from cgisnet.io.labels import BENCHMARK_CLASS_NAMES
 
 
 def per_class_iou(conf: np.ndarray) -> np.ndarray:

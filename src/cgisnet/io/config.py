@@ -1,0 +1,258 @@
+"""Typed configs: one strict loader, dotted overrides, and the command-line options that use them.
+
+Every step's configuration is a (nested) frozen dataclass with a docstring per field. This module
+turns plain data into those dataclasses and back, for all of them:
+
+- `config_to_dict(cfg)`: plain JSON-able data (tuples become lists);
+- `config_from_dict(cls, data, source)`: the dataclass, built by `dacite` with strict typing; an
+  unknown key, a wrong type or a value the dataclass refuses is a `ConfigError` naming the key;
+- `apply_override(data, "a.b=value")`: one `--set` (the value is read as JSON when it parses,
+  e.g. `3`, `1e-3`, `true`, `null`, `[2, 3, 4]`, else taken as a string);
+- `add_config_arguments(parser, presets)` / `config_from_args(args, cls, presets)`: `--preset`,
+  `--config FILE` and `--set a.b=value` on a command, plus `--show-config` and `--help-config`
+  (every field with its type, default and docstring), all generated from the dataclass.
+
+The resolution order is preset, then `--config` (merged key by key), then each `--set` in turn.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import json
+import sys
+import textwrap
+import typing
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import dacite
+
+from cgisnet.io.errors import ConfigError
+
+
+def _int_as_float(value: Any) -> Any:
+    """JSON writes 1e-3 as a float but 2 as an int: an int is a fine float; anything else is
+    left for dacite to refuse with the field's name."""
+    return float(value) if isinstance(value, int) and not isinstance(value, bool) else value
+
+
+_DACITE = dacite.Config(strict=True, cast=[tuple], type_hooks={float: _int_as_float})
+
+
+def config_to_dict(cfg: Any) -> Any:
+    """A config dataclass (or a value inside one) as plain JSON-able data."""
+    if dataclasses.is_dataclass(cfg) and not isinstance(cfg, type):
+        return {f.name: config_to_dict(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)}
+    if isinstance(cfg, list | tuple):
+        return [config_to_dict(v) for v in cfg]
+    if isinstance(cfg, Mapping):
+        return {str(k): config_to_dict(v) for k, v in cfg.items()}
+    if isinstance(cfg, Path):
+        return cfg.as_posix()
+    return cfg
+
+
+def _nested_type(tp: Any) -> type | None:
+    """The dataclass inside a field type (`X` or `X | None`), if any."""
+    if dataclasses.is_dataclass(tp):
+        return tp
+    for arg in typing.get_args(tp):
+        if dataclasses.is_dataclass(arg):
+            return arg
+    return None
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _check_keys(cls: type, data: Any, where: str, source: str) -> None:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source}: {where or 'config'}: expected an object of {cls.__name__}")
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in data:
+        if key not in names:
+            raise ConfigError(f"{source}: unknown key {where}{key!r} (known: {', '.join(names)})")
+    hints = _hints(cls)
+    for key, value in data.items():
+        nested = _nested_type(hints[key])
+        if nested is not None and value is not None:
+            _check_keys(nested, value, f"{where}{key}.", source)
+
+
+def config_from_dict(cls: type, data: Any, source: str = "config") -> Any:
+    """`cls` built from plain data, strictly (see the module docstring)."""
+    _check_keys(cls, data, "", source)
+    try:
+        return dacite.from_dict(cls, dict(data), _DACITE)
+    except dacite.DaciteError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    except (ValueError, TypeError) as exc:  # a dataclass's own checks (__post_init__)
+        raise ConfigError(f"{source}: {exc}") from None
+
+
+def parse_value(text: str) -> Any:
+    """A `--set` value: JSON when it parses (numbers, true/false/null, lists, objects), else the
+    string itself; `none` / `True` / `False` are accepted too."""
+    lowered = {"none": None, "true": True, "false": False}
+    if text.strip().lower() in lowered:
+        return lowered[text.strip().lower()]
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def apply_override(cls: type, data: dict, assignment: str) -> dict:
+    """`data` with one `a.b=value` applied (a new dict); the path must name a field of `cls`."""
+    path, sep, text = assignment.partition("=")
+    if not sep or not path.strip():
+        raise ConfigError(f"--set {assignment!r}: expected KEY=VALUE, e.g. optimiser.lr=1e-3")
+    keys = path.strip().split(".")
+    out = json.loads(json.dumps(data))  # a deep copy of plain data
+    node, kind = out, cls
+    for depth, key in enumerate(keys):
+        names = [f.name for f in dataclasses.fields(kind)] if kind is not None else []
+        if key not in names:
+            where = ".".join(keys[:depth]) or "the config"
+            raise ConfigError(
+                f"--set {path}: {where} has no field {key!r} (fields: {', '.join(names)})"
+            )
+        if depth == len(keys) - 1:
+            node[key] = parse_value(text)
+            break
+        kind = _nested_type(_hints(kind)[key])
+        if kind is None:
+            raise ConfigError(f"--set {path}: {'.'.join(keys[: depth + 1])} is not a section")
+        if not isinstance(node.get(key), dict):
+            node[key] = config_to_dict(kind())
+        node = node[key]
+    return out
+
+
+def _merge(base: dict, update: Mapping) -> dict:
+    out = dict(base)
+    for key, value in update.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def read_config_file(path: str | Path) -> dict:
+    """The config held by a JSON file: a bare config object, or a run / build record whose
+    `config` key holds it (so a run's `config.json` re-runs it)."""
+    from cgisnet.io.jsonio import read_json
+
+    doc = read_json(path, "a config file")
+    if isinstance(doc, dict) and isinstance(doc.get("config"), dict):
+        return doc["config"]
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{path}: expected a JSON object holding a config")
+    return doc
+
+
+def resolve_config(
+    cls: type, base: Any, config_file: str | Path | None = None, sets: Sequence[str] = ()
+) -> Any:
+    """`base` (a preset), then the file's keys, then each `--set`, checked strictly."""
+    data = config_to_dict(base)
+    source = "preset"
+    if config_file is not None:
+        data = _merge(data, read_config_file(config_file))
+        source = str(config_file)
+    for assignment in sets:
+        data = apply_override(cls, data, assignment)
+    return config_from_dict(cls, data, source if not sets else f"{source} + --set")
+
+
+# ---------------------------------------------------------------- command-line options
+
+
+def add_config_arguments(
+    parser: argparse.ArgumentParser, presets: Mapping[str, Any] | None, default: str | None
+) -> None:
+    """`--preset` (when there are presets), `--config`, `--set`, `--show-config`, `--help-config`."""
+    if presets:
+        parser.add_argument(
+            "--preset",
+            choices=sorted(presets),
+            default=default,
+            help=f"starting configuration (default {default})",
+        )
+    parser.add_argument(
+        "--config", type=Path, help="JSON config (or a run's config.json) applied on the preset"
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="change one field, e.g. --set optimiser.lr=1e-3 (repeatable; --help-config lists "
+        "every field)",
+    )
+    parser.add_argument(
+        "--show-config", action="store_true", help="print the resolved config as JSON and exit"
+    )
+    parser.add_argument(
+        "--help-config", action="store_true", help="list every config field and exit"
+    )
+
+
+def config_from_args(args: argparse.Namespace, cls: type, presets: Mapping[str, Any]) -> Any:
+    """The config the options ask for; prints it (or the field list) and exits when asked."""
+    if getattr(args, "help_config", False):
+        print(field_help(cls))
+        raise SystemExit(0)
+    name = getattr(args, "preset", None)
+    base = presets[name] if name is not None else cls()
+    cfg = resolve_config(cls, base, args.config, args.set)
+    if getattr(args, "show_config", False):
+        print(json.dumps(config_to_dict(cfg), indent=2, sort_keys=True))
+        raise SystemExit(0)
+    return cfg
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstring written under each field of a dataclass (empty where there is none)."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):
+        return {}
+    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+    docs: dict[str, str] = {}
+    for node, after in zip(body, [*body[1:], None], strict=True):
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            if isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant):
+                docs[node.target.id] = " ".join(str(after.value.value).split())
+    return docs
+
+
+def field_help(cls: type, prefix: str = "") -> str:
+    """Every field of `cls` (nested sections flattened to dotted names) with type, default, doc."""
+    lines = []
+    defaults = cls()
+    docs, hints = field_docs(cls), _hints(cls)
+    for f in dataclasses.fields(cls):
+        nested = _nested_type(hints[f.name])
+        if nested is not None:
+            lines.append(f"{prefix}{f.name}.  ({nested.__name__}) {docs.get(f.name, '')}".rstrip())
+            lines.append(field_help(nested, f"{prefix}{f.name}."))
+            continue
+        value = json.dumps(config_to_dict(getattr(defaults, f.name)))
+        type_name = getattr(hints[f.name], "__name__", None) or str(hints[f.name])
+        lines.append(f"{prefix}{f.name} ({type_name.replace('typing.', '')}, default {value})")
+        if docs.get(f.name):
+            lines.append(textwrap.fill(docs[f.name], 96, initial_indent="    ",
+                                       subsequent_indent="    "))  # fmt: skip
+    return "\n".join(lines)
+
+
+def print_error(command: str, exc: BaseException) -> None:
+    """The one-line form every command prints for a user's error."""
+    print(f"cgisnet {command}: error: {exc}", file=sys.stderr)

@@ -1,0 +1,117 @@
+"""Where things live on disk: the build folder (ScanNetPR) and a training run folder.
+
+A build folder (written by `cgisnet build`, read by every later step):
+
+    config.json                    the BuildConfig it was made with (+ its hash)
+    scans/<scan>/keyframes.json    per-scan record: candidates, keyframes, reasons (the done-marker)
+    clouds/<scan>/<frame:06d>.ply  keyframe clouds (camera frame, zero-meaned; `io.cloud`)
+    tuples/<split>.json            training pairs: positives < 2 m, negatives > 4 m, per scan
+    eval/<split>.json              evaluation ground truth: database ids, queries, true matches
+    manifest.json                  every keyframe of every split; written last (= build complete)
+
+A run folder (written by `cgisnet train-segmentation` and `cgisnet train-place` alike):
+
+    config.json     the resolved configuration of the run (re-runnable with --config)
+    metrics.jsonl   one JSON record per epoch
+    curves.png      the metrics against the epoch
+    last.pt         the latest checkpoint (resume point);  best.pt: the best validated epoch
+    summary.json    the run's summary, written at the end
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+MANIFEST_NAME = "manifest.json"
+CONFIG_NAME = "config.json"
+
+
+def keyframe_id(scan: str, frame: int) -> str:
+    """The name of a keyframe in every artifact: `<scan>/<frame>`."""
+    return f"{scan}/{int(frame)}"
+
+
+@dataclass(frozen=True)
+class BuildLayout:
+    """Paths inside a build folder (relative paths are what the artifacts record)."""
+
+    root: Path
+
+    @classmethod
+    def of(cls, path: str | Path) -> BuildLayout:
+        """The layout of a build folder, or of the folder holding a given `manifest.json`."""
+        path = Path(path)
+        return cls(path.parent if path.name == MANIFEST_NAME and not path.is_dir() else path)
+
+    @property
+    def manifest(self) -> Path:
+        return self.root / MANIFEST_NAME
+
+    @property
+    def config(self) -> Path:
+        return self.root / CONFIG_NAME
+
+    def scan_record(self, scan: str) -> Path:
+        return self.root / self.scan_record_rel(scan)
+
+    @staticmethod
+    def scan_record_rel(scan: str) -> str:
+        return f"scans/{scan}/keyframes.json"
+
+    def clouds_dir(self, scan: str) -> Path:
+        return self.root / "clouds" / scan
+
+    def partial_clouds_dir(self, scan: str) -> Path:
+        """Where a scan's clouds are written before the folder is renamed into place."""
+        return self.root / "clouds" / f".{scan}.partial"
+
+    @staticmethod
+    def cloud_rel(scan: str, frame: int) -> str:
+        return f"clouds/{scan}/{int(frame):06d}.ply"
+
+    @staticmethod
+    def tuples_rel(split: str) -> str:
+        return f"tuples/{split}.json"
+
+    @staticmethod
+    def eval_rel(split: str) -> str:
+        return f"eval/{split}.json"
+
+    def resolve(self, rel: str | Path) -> Path:
+        """An artifact's recorded path: relative paths are relative to the build folder."""
+        return self.root / rel
+
+
+@dataclass(frozen=True)
+class RunLayout:
+    """Paths inside a training run folder (the same for both stages)."""
+
+    root: Path
+
+    @property
+    def config(self) -> Path:
+        return self.root / CONFIG_NAME
+
+    @property
+    def metrics(self) -> Path:
+        return self.root / "metrics.jsonl"
+
+    @property
+    def curves(self) -> Path:
+        return self.root / "curves.png"
+
+    @property
+    def last(self) -> Path:
+        return self.root / "last.pt"
+
+    @property
+    def best(self) -> Path:
+        return self.root / "best.pt"
+
+    @property
+    def summary(self) -> Path:
+        return self.root / "summary.json"
+
+    def epoch_checkpoint(self, epoch: int) -> Path:
+        return self.root / f"epoch_{int(epoch):04d}.pt"

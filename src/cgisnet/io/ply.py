@@ -1,0 +1,116 @@
+"""The one PLY reader and writer of the project (keyframe clouds, ScanNet meshes).
+
+Reading goes through `plyfile` (binary or ASCII, any property order); any malformed content becomes
+a `FormatError` naming the file. Writing builds a binary little-endian file with numpy in one go
+(plyfile serialises list properties one record at a time in Python, far too slow for a
+million-face mesh) and emits standard PLY type names (`float`, `uchar`, `int` …) so any viewer
+opens it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from plyfile import PlyData, PlyElementParseError, PlyParseError
+
+from cgisnet.io.atomic import atomic_write_bytes
+from cgisnet.io.errors import FormatError, MissingInputError
+
+PLY_TYPES = {
+    "|i1": "char",
+    "|u1": "uchar",
+    "<i2": "short",
+    "<u2": "ushort",
+    "<i4": "int",
+    "<u4": "uint",
+    "<f4": "float",
+    "<f8": "double",
+}
+"""numpy dtype string → PLY type name."""
+
+FACE_DTYPE = np.dtype([("n", "u1"), ("v", "<i4", (3,))])
+"""A triangle as PLY stores it (`list uchar int vertex_indices`): packed, 13 bytes."""
+
+_PARSE_ERRORS = (
+    PlyParseError,
+    ValueError,
+    TypeError,
+    EOFError,
+    UnicodeDecodeError,
+    IndexError,
+    OverflowError,
+    MemoryError,
+)
+
+
+def read_ply(path: str | Path) -> PlyData:
+    """Parse a PLY file (triangle faces memory-mapped when every face is a triangle)."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingInputError(f"PLY file not found: {path}")
+    try:
+        try:
+            return PlyData.read(str(path), known_list_len={"face": {"vertex_indices": 3}})
+        except PlyElementParseError as e:
+            if "unexpected list length" not in str(e):
+                raise
+            return PlyData.read(str(path), mmap=False)  # polygons that are not all triangles
+    except _PARSE_ERRORS as e:
+        raise FormatError(path, "PLY", "a well-formed PLY file", f"{type(e).__name__}: {e}") from e
+
+
+def vertex_table(path: str | Path, ply: PlyData, required: Sequence[str]) -> np.ndarray:
+    """The vertex element's structured array, with the `required` properties checked."""
+    names = [e.name for e in ply.elements]
+    if "vertex" not in names:
+        raise FormatError(path, "element vertex", "a vertex element", f"elements {names}")
+    data = ply["vertex"].data
+    have = data.dtype.names or ()
+    for prop in required:
+        if prop not in have:
+            raise FormatError(path, f"vertex property {prop}", "present", f"properties {have}")
+    return data
+
+
+def triangle_block(faces: np.ndarray, num_vertices: int) -> np.ndarray:
+    """(M, 3) vertex indices as the packed PLY face records."""
+    faces = np.asarray(faces)
+    if faces.ndim != 2 or faces.shape[1] != 3 or not np.issubdtype(faces.dtype, np.integer):
+        raise ValueError(f"faces must be an integer array of shape (M, 3), got {faces.shape}")
+    if faces.size and (faces.min() < 0 or faces.max() >= num_vertices):
+        raise ValueError(f"face vertex indices must lie in 0..{num_vertices - 1}")
+    block = np.empty(len(faces), FACE_DTYPE)
+    block["n"] = 3
+    block["v"] = faces
+    return block
+
+
+def ply_bytes(
+    vertices: np.ndarray, faces: np.ndarray | None = None, comments: Sequence[str] = ()
+) -> bytes:
+    """The bytes of a binary little-endian PLY: `vertices` is a structured array (one field per
+    property, little-endian types of `PLY_TYPES`), `faces` (M, 3) triangles or None for no face
+    element. Deterministic: the same arrays give the same bytes."""
+    lines = ["ply", "format binary_little_endian 1.0", *(f"comment {c}" for c in comments)]
+    lines.append(f"element vertex {len(vertices)}")
+    for name in vertices.dtype.names:
+        lines.append(f"property {PLY_TYPES[vertices.dtype[name].str]} {name}")
+    body = vertices.tobytes()
+    if faces is not None:
+        block = triangle_block(faces, len(vertices))
+        lines += [f"element face {len(block)}", "property list uchar int vertex_indices"]
+        body += block.tobytes()
+    lines.append("end_header")
+    return ("\n".join(lines) + "\n").encode("ascii") + body
+
+
+def write_ply(
+    path: str | Path,
+    vertices: np.ndarray,
+    faces: np.ndarray | None = None,
+    comments: Sequence[str] = (),
+) -> None:
+    """`ply_bytes` written atomically (temp file in the same folder, then rename)."""
+    atomic_write_bytes(Path(path), ply_bytes(vertices, faces, comments))

@@ -1,0 +1,142 @@
+"""The per-scan step: candidate frames → crops → keyframe selection → cloud PLYs + keyframes.json.
+
+A pure function of (scan folder, config): the same inputs give the same bytes. Clouds are written
+to `clouds/.<scan>.partial/` and renamed to `clouds/<scan>/`; `scans/<scan>/keyframes.json` is
+written last and is the step's done-marker, so a build killed at any moment redoes at most the scans
+that were in flight. Bad input never raises out of `build_scan`: a scan that cannot be read at all
+gets a `failed` record naming why; a bad frame is skipped and recorded with its reason.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+from pathlib import Path
+
+from cgisnet.io.artifacts import RECORD_FORMAT
+from cgisnet.io.cloud import write_cloud_ply
+from cgisnet.io.hashing import stable_hash
+from cgisnet.io.jsonio import read_json_or_none, write_json
+from cgisnet.io.layout import BuildLayout
+from cgisnet.scannet.splits import scene_id_of
+from cgisnet.scannetpr.config import BuildConfig
+from cgisnet.scannetpr.fingerprint import tree_fingerprint
+from cgisnet.scannetpr.frames import INPUT_ERRORS, FrameOutcome, ScanFrames, stored_cloud
+from cgisnet.scannetpr.keyframes import Decision, KeyframeSelector, candidate_frames
+
+log = logging.getLogger(__name__)
+
+
+class OutputError(OSError):
+    """Writing the build's own output failed (disk full, permissions): never recorded as a scan
+    failure, because it says nothing about the scan; it stops the build."""
+
+
+def scan_inputs(scan_dir: Path, label_map_path: Path | None) -> list[Path]:
+    """What the per-scan step reads (its fingerprint covers these)."""
+    return [scan_dir] + ([label_map_path] if label_map_path is not None else [])
+
+
+def is_up_to_date(record: dict | None, out: Path, config_hash: str, fingerprint: str) -> bool:
+    """A record is current if it was made with this config from these inputs and its clouds exist."""
+    if not record or record.get("format") != RECORD_FORMAT:
+        return False
+    if record.get("config_hash") != config_hash or record.get("inputs") != fingerprint:
+        return False
+    layout = BuildLayout(out)
+    return all(layout.resolve(kf["cloud"]).is_file() for kf in record.get("keyframes", []))
+
+
+def build_scan(
+    scan_dir: Path, out: Path, cfg: BuildConfig, label_map_path: Path | None, force: bool = False
+) -> dict:
+    """Build (or find up to date) one scan's keyframes; returns its record plus `"built": bool`."""
+    scan_dir, layout = Path(scan_dir), BuildLayout(Path(out))
+    scan_id = scan_dir.name
+    config_hash = stable_hash(cfg.crop_dict())
+    fingerprint = tree_fingerprint(scan_inputs(scan_dir, label_map_path))
+    marker = layout.scan_record(scan_id)
+    existing = read_json_or_none(marker)
+    if not force and is_up_to_date(existing, layout.root, config_hash, fingerprint):
+        return {**existing, "built": False}
+    record = {
+        "format": RECORD_FORMAT,
+        "scan": scan_id,
+        "scene": scene_id_of(scan_id),
+        "config_hash": config_hash,
+        "inputs": fingerprint,
+        "recipe": cfg.crop,
+        "frame_step": cfg.frame_step,
+    }
+    partial, final = layout.partial_clouds_dir(scan_id), layout.clouds_dir(scan_id)
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    try:
+        record.update(_build_into(scan_dir, partial, cfg, label_map_path))
+        record["status"] = "ok"
+    except INPUT_ERRORS as exc:  # a scan that cannot be read is reported, never fatal for the build
+        if isinstance(exc, OutputError):  # the machine's problem, not the scan's: stop
+            raise
+        log.warning("scan %s failed: %s", scan_id, exc)
+        record.update(status="failed", error=f"{type(exc).__name__}: {exc}", keyframes=[])
+        record.setdefault("candidates", [])
+        shutil.rmtree(partial, ignore_errors=True)
+        partial.mkdir(parents=True)
+    shutil.rmtree(final, ignore_errors=True)
+    partial.rename(final)
+    write_json(marker, record)  # last: the done-marker
+    return {**record, "built": True}
+
+
+def _build_into(scan_dir: Path, cloud_dir: Path, cfg: BuildConfig, label_map_path) -> dict:
+    frames = ScanFrames.open(scan_dir, cfg, label_map_path)
+    selector = KeyframeSelector(cfg)
+    decisions: list[Decision] = []
+    keyframes: list[dict] = []
+    for frame in candidate_frames(list(frames.poses), cfg.frame_step):
+        cut = frames.cut(frame)
+        if cut.cloud is None:
+            decisions.append(Decision(frame, False, cut.skip, detail=cut.detail))
+            continue
+        decision = selector.consider(frame, cut.pose, cut.cloud.centroid_world)
+        decisions.append(decision)
+        if decision.keyframe:
+            keyframes.append(_write_keyframe(cloud_dir, scan_dir.name, cut, cfg))
+            keyframes[-1]["index"] = len(keyframes) - 1
+    skipped: dict[str, int] = {}
+    for d in decisions:
+        if not d.keyframe:
+            skipped[d.reason] = skipped.get(d.reason, 0) + 1
+    return {
+        "scene": frames.scan.scene_id,
+        "source": frames.scan.source,
+        "has_labels": frames.has_labels,
+        "num_frames": len(frames.poses),
+        "num_reconstruction_points": len(frames.xyz),
+        "candidates": [d.to_json() for d in decisions],
+        "keyframes": keyframes,
+        "skipped": skipped,
+    }
+
+
+def _write_keyframe(cloud_dir: Path, scan_id: str, cut: FrameOutcome, cfg: BuildConfig) -> dict:
+    rel = BuildLayout.cloud_rel(scan_id, cut.frame)
+    crop, cloud = cut.cloud, stored_cloud(cut.cloud)
+    try:
+        write_cloud_ply(
+            cloud_dir / Path(rel).name, cloud.xyz, cloud.rgb, cloud.label, cloud.centroid_camera
+        )
+    except OSError as exc:
+        raise OutputError(f"cannot write {cloud_dir / Path(rel).name}: {exc}") from exc
+    return {
+        "frame": cut.frame,
+        "cloud": rel,
+        "pose": cut.pose,
+        "camera_centre": cut.pose[:3, 3],
+        "centroid_world": crop.centroid_world,
+        "centroid_camera": crop.centroid_camera,
+        "num_points": len(crop.points_camera),
+        "num_first_crop": crop.num_first_crop,
+        "num_sphere": crop.num_sphere,
+        "recipe": cfg.crop,
+    }

@@ -1,0 +1,97 @@
+"""The ScanNetPR builder's configuration (SPEC Part 2 E/F, Part 3 items 1-3, 6)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, fields
+from typing import Any, Literal
+
+CROP_RECIPES = ("official", "visible")
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """Everything that changes what `cgisnet build` writes.
+
+    Defaults reproduce the authors' generator (SPEC E.2-E.4, F.1); `crop="visible"` and
+    `keyframe_rotation_deg` are this project's additions (SPEC Part 3 items 1, 2).
+    """
+
+    crop: Literal["official", "visible"] = "official"
+    """Crop recipe: `official` = AABB of the back-projected depth (camera frame) applied to the
+    high-res reconstruction, no frustum or occlusion test; `visible` = reconstruction points inside
+    the frustum whose depth agrees with the frame's depth map."""
+    reconstruction: Literal["high", "low"] = "high"
+    """Which reconstruction to crop: `high` = `<scan>_vh_clean.ply` (the official choice), `low` =
+    `<scan>_vh_clean_2.ply`."""
+    frame_step: int = 15
+    """Candidate frames are the exported frame ids i with i % frame_step == 0 (15 = 2 FPS of 30)."""
+    keyframe_centroid_m: float = 0.7
+    """A candidate becomes a keyframe if its cloud's world centroid moved more than this (metres)
+    since the last kept keyframe (strict >)."""
+    keyframe_camera_m: float = 0.7
+    """... or if its camera centre moved more than this (metres) since the last kept keyframe."""
+    keyframe_rotation_deg: float | None = None
+    """... or, if set, if the camera rotated more than this (degrees) since the last kept keyframe.
+    None = no rotation criterion (the official code has none)."""
+    sphere_radius_m: float = 2.0
+    """Keep points strictly closer than this (metres) to the centroid of the first crop."""
+    grid_m: float = 0.04
+    """Grid-subsampling cell size (metres): barycentre, mean colour, majority label per cell."""
+    min_points: int = 1
+    """A candidate whose final cloud has fewer points is skipped as `empty_crop`."""
+    depth_max_m: float | None = None
+    """Depth beyond this (metres) is ignored when building the official AABB. None = no limit
+    (Open3D's default truncation of 1000 m, i.e. effectively none, as the official code)."""
+    visible_near_m: float = 0.1
+    """Visible recipe: near plane of the frustum (metres, camera z)."""
+    visible_far_m: float = 4.0
+    """Visible recipe: far plane of the frustum (metres, camera z)."""
+    depth_tolerance_m: float = 0.05
+    """Visible recipe: a point is seen if |z_point - depth(pixel)| < depth_tolerance_m +
+    depth_tolerance_frac * depth(pixel). Points whose pixel has no depth are dropped."""
+    depth_tolerance_frac: float = 0.01
+    """Visible recipe: depth-proportional part of the tolerance (1 % of the measured depth)."""
+    positive_m: float = 2.0
+    """Training pairs: same scan and world-centroid distance < positive_m is a positive."""
+    negative_m: float = 4.0
+    """Training pairs: same scan and world-centroid distance > negative_m is a negative."""
+    database_m: float = 3.0
+    """Evaluation database: a keyframe joins its scan's database iff it is >= database_m from every
+    entry already in it (greedy, keyframe order; the first keyframe always joins)."""
+    success_m: float = 3.0
+    """Evaluation: a retrieval is correct iff same scan and world-centroid distance < success_m."""
+
+    def __post_init__(self) -> None:
+        if self.crop not in CROP_RECIPES:
+            raise ValueError(f"crop must be one of {CROP_RECIPES}, got {self.crop!r}")
+        if self.reconstruction not in ("high", "low"):
+            raise ValueError(f"reconstruction must be 'high' or 'low', got {self.reconstruction!r}")
+        if self.frame_step < 1:
+            raise ValueError(f"frame_step must be >= 1, got {self.frame_step}")
+        for name in ("sphere_radius_m", "grid_m", "visible_far_m", "positive_m", "negative_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0 <= self.visible_near_m < self.visible_far_m:
+            raise ValueError("need 0 <= visible_near_m < visible_far_m")
+        if self.positive_m > self.negative_m:
+            raise ValueError("positive_m must not exceed negative_m")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict of every field."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> BuildConfig:
+        """Inverse of `to_dict`; unknown keys are errors."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown BuildConfig keys: {unknown}")
+        return cls(**data)
+
+    def crop_dict(self) -> dict[str, Any]:
+        """The fields the per-scan step depends on (pairs and database rules excluded), so changing
+        the 2 m / 4 m / 3 m thresholds re-runs only the cheap split-level steps."""
+        skip = {"positive_m", "negative_m", "database_m", "success_m"}
+        return {k: v for k, v in self.to_dict().items() if k not in skip}

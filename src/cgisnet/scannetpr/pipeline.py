@@ -1,0 +1,223 @@
+"""`cgisnet build` as a library call: find scans, assign splits, run the per-scan step in a process
+pool (optionally one shard of the scans), then the split-level steps and the manifest."""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from cgisnet.io.errors import InputError
+from cgisnet.io.hashing import stable_hash
+from cgisnet.io.jsonio import json_bytes, read_json_or_none, write_if_changed
+from cgisnet.io.layout import BuildLayout
+from cgisnet.scannetpr.clouds import build_scan, is_up_to_date, scan_inputs
+from cgisnet.scannetpr.config import BuildConfig
+from cgisnet.scannetpr.fingerprint import tree_fingerprint
+from cgisnet.scannetpr.manifest import finish_build
+
+log = logging.getLogger(__name__)
+
+SPLIT_ORDER = ("train", "val", "test", "unsplit")
+
+
+class BuildError(InputError):
+    """The build cannot start (no scans, a conflicting output folder, a bad argument)."""
+
+
+@dataclass
+class BuildReport:
+    """What one run did."""
+
+    complete: bool
+    """True when every selected scan has its record and the manifest is written."""
+    built: list[str] = field(default_factory=list)
+    """Scans (re)built by this run."""
+    up_to_date: list[str] = field(default_factory=list)
+    """Scans whose record was already current."""
+    pending: list[str] = field(default_factory=list)
+    """Selected scans still without a record (other shards' work)."""
+    written: list[str] = field(default_factory=list)
+    """Split-level artifacts this run (re)wrote."""
+    manifest: dict | None = None
+
+    @property
+    def nothing_to_do(self) -> bool:
+        return self.complete and not self.built and not self.written
+
+
+def discover(scans_root: Path) -> tuple[dict[str, Path], dict[str, list[str]], Path | None]:
+    """(scan id → folder, split → scan ids from the split files, label tsv or None).
+
+    `scans_root` is a ScanNet root (scans/, scans_test/, split lists, tsv), a folder that directly
+    holds scan folders, or one scan folder.
+    """
+    from cgisnet.scannet import ScanNetRoot, find_label_map, is_scan_dir
+    from cgisnet.scannet.splits import SPLIT_SUBDIRS
+
+    scans_root = Path(scans_root)
+    if not scans_root.is_dir():
+        raise BuildError(f"--scans {scans_root}: not a folder")
+    if is_scan_dir(scans_root) or (scans_root / "input_pcd_0mean").is_dir():
+        dirs = {scans_root.name: scans_root}
+        split_lists: dict[str, list[str]] = {}
+        tsv = find_label_map([scans_root.parent, scans_root.parent.parent])
+    else:
+        root = ScanNetRoot(scans_root)
+        dirs = dict(root.scan_dirs())
+        split_lists = {k: list(v) for k, v in root.splits().items()}
+        tsv = find_label_map([scans_root / sub for sub in SPLIT_SUBDIRS])
+    return dirs, split_lists, tsv
+
+
+def assign_splits(
+    found: list[str],
+    split_lists: dict[str, list[str]],
+    overrides: dict[str, str] | None = None,
+    selected: list[str] | None = None,
+) -> tuple[dict[str, list[str]], dict[str, list[str]]]:
+    """(split → scans found on disk, in split-file order; split → listed scans not found).
+
+    Found scans in no list go to `unsplit`; when there are no split files at all (an imported
+    RGB-D folder, a lone scan) every scan goes to `test`. `overrides` (scan → split) win.
+    """
+    found_set = set(found)
+    splits: dict[str, list[str]] = {}
+    missing: dict[str, list[str]] = {}
+    for split, ids in split_lists.items():
+        splits[split] = [s for s in ids if s in found_set]
+        missing[split] = [s for s in ids if s not in found_set]
+    listed = {s for ids in splits.values() for s in ids}
+    rest = sorted(s for s in found if s not in listed)
+    if rest:
+        splits.setdefault("unsplit" if split_lists else "test", []).extend(rest)
+    for scan, split in (overrides or {}).items():
+        if scan not in found_set:
+            raise BuildError(f"--split-of {scan}={split}: no scan {scan} under --scans")
+        for ids in splits.values():
+            if scan in ids:
+                ids.remove(scan)
+        splits.setdefault(split, []).append(scan)
+    if selected is not None:
+        unknown = sorted(set(selected) - set(splits) - set(SPLIT_ORDER))
+        if unknown:
+            raise BuildError(f"--split: unknown split(s) {unknown}; have {sorted(splits)}")
+        splits = {k: v for k, v in splits.items() if k in selected}
+        missing = {k: v for k, v in missing.items() if k in selected}
+    order = {name: i for i, name in enumerate(SPLIT_ORDER)}
+    splits = {
+        k: splits[k] for k in sorted(splits, key=lambda k: (order.get(k, 99), k)) if splits[k]
+    }
+    return splits, {k: v for k, v in missing.items() if v}
+
+
+def shard_of(scans: list[str], shard: tuple[int, int]) -> list[str]:
+    """The scans of shard i of n: every n-th of the sorted ids, starting at i."""
+    i, n = shard
+    if not (n >= 1 and 0 <= i < n):
+        raise BuildError(f"--shard {i}/{n}: need 0 <= i < n")
+    return [s for k, s in enumerate(sorted(scans)) if k % n == i]
+
+
+def check_config(out: Path, cfg: BuildConfig, overwrite: bool) -> None:
+    """Refuse to mix configs in one output folder unless asked to overwrite."""
+    path = BuildLayout(out).config
+    old = read_json_or_none(path)
+    if old is not None and old.get("config") != cfg.to_dict() and not overwrite:
+        diff = sorted(k for k in cfg.to_dict() if old.get("config", {}).get(k) != getattr(cfg, k))
+        raise BuildError(
+            f"{out} was built with another config (differs in {diff}); "
+            "pass --overwrite to rebuild it, or choose another --out"
+        )
+    doc = {"config": cfg.to_dict(), "config_hash": stable_hash(cfg.to_dict())}
+    write_if_changed(path, json_bytes(doc))
+
+
+def _record_is_current(out: Path, scan_dir: Path, cfg: BuildConfig, tsv: Path | None) -> bool:
+    fingerprint = tree_fingerprint(scan_inputs(scan_dir, tsv))
+    record = read_json_or_none(BuildLayout(out).scan_record(scan_dir.name))
+    return is_up_to_date(record, out, stable_hash(cfg.crop_dict()), fingerprint)
+
+
+def run_build(
+    scans_root: Path,
+    out: Path,
+    cfg: BuildConfig,
+    selected_splits: list[str] | None = None,
+    split_of: dict[str, str] | None = None,
+    workers: int = 1,
+    shard: tuple[int, int] = (0, 1),
+    overwrite: bool = False,
+    progress: bool = True,
+    release_centroids: str = "error",
+) -> BuildReport:
+    """Build ScanNetPR from `scans_root` into `out` (see docs/data-format.md for what is written)."""
+    scans_root, out = Path(scans_root).resolve(), Path(out)
+    dirs, split_lists, tsv = discover(scans_root)
+    if not dirs:
+        raise BuildError(f"no scan folders under {scans_root}")
+    splits, missing = assign_splits(sorted(dirs), split_lists, split_of, selected_splits)
+    for split, ids in missing.items():
+        log.warning("split %s: %d listed scan(s) not found, e.g. %s", split, len(ids), ids[:3])
+    selected = [s for ids in splits.values() for s in ids]
+    if not selected:
+        raise BuildError(f"no scans selected under {scans_root} (splits {selected_splits})")
+    out.mkdir(parents=True, exist_ok=True)
+    check_config(out, cfg, overwrite)
+    if any((dirs[s] / "input_pcd_0mean").is_dir() for s in selected):
+        from cgisnet.scannetpr.release import import_release_scans
+
+        mine = shard_of(selected, shard)
+        tsv = None  # release records depend on the release folder only
+        built = import_release_scans(
+            {s: dirs[s] for s in mine}, out, cfg, overwrite, release_centroids, progress
+        )
+        report = BuildReport(complete=False, built=built, up_to_date=sorted(set(mine) - set(built)))
+        source = {"scans": scans_root.as_posix(), "format": "scannetpr-release"}
+    else:
+        report = _run_scans(
+            dirs, shard_of(selected, shard), out, cfg, tsv, workers, overwrite, progress
+        )
+        source = {"scans": scans_root.as_posix(), "format": "scannet"}
+    mine = set(report.built) | set(report.up_to_date)
+    report.pending = [
+        s for s in selected if s not in mine and not _record_is_current(out, dirs[s], cfg, tsv)
+    ]
+    if report.pending:
+        log.info(
+            "%d scan(s) of other shards are not built yet; not writing the manifest",
+            len(report.pending),
+        )
+        return report
+    manifest, report.written = finish_build(out, cfg, splits, source, missing)
+    report.manifest, report.complete = manifest, True
+    return report
+
+
+def _run_scans(dirs, mine, out, cfg, tsv, workers, overwrite, progress) -> BuildReport:
+    report = BuildReport(complete=False)
+    bar = tqdm(total=len(mine), desc="build scans", unit="scan", disable=not progress)
+
+    def done(scan_id: str, record: dict) -> None:
+        (report.built if record["built"] else report.up_to_date).append(scan_id)
+        bar.set_postfix_str(f"{scan_id}: {len(record.get('keyframes', []))} keyframes")
+        bar.update()
+
+    if workers <= 1 or len(mine) <= 1:
+        for s in mine:
+            done(s, build_scan(dirs[s], out, cfg, tsv, force=overwrite))
+    else:
+        # spawn: workers start clean (no inherited threads or locks from the parent)
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = {pool.submit(build_scan, dirs[s], out, cfg, tsv, overwrite): s for s in mine}
+            for fut in as_completed(futures):
+                done(futures[fut], fut.result())
+    bar.close()
+    report.built.sort()
+    report.up_to_date.sort()
+    return report
