@@ -33,21 +33,18 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from cgisnet.train.common import resolve_device, save_checkpoint
-
 from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.models import KPFCNN, preset
-from cgisnet.models.checkpoint import kpconv_config_to_dict
+from cgisnet.models.checkpoint import config_dict, save_checkpoint
+from cgisnet.models.describer import PlaceDescriber
+from cgisnet.models.device import resolve_device
+from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.train.feature_cache import FeatureCache, build_feature_cache
-from cgisnet.train.place import train_epoch
-from cgisnet.train.place_data import (
-    build_network,
-    descriptors_cached,
-    descriptors_uncached,
-    open_place_data,
-    step_keys,
-)
-from cgisnet.train.presets_place import place_preset
+from cgisnet.train.loop import LoopConfig
+from cgisnet.train.place import PlaceTask
+from cgisnet.train.place_data import CachedHead, open_place_data, step_keys
+from cgisnet.train.presets_place import PRESETS, CacheConfig
+from cgisnet.train.runtime import Distributed
 
 log = logging.getLogger("bench_place_cache")
 PAPER_LIMITS = (35, 42, 298, 277, 86)
@@ -57,33 +54,46 @@ def one_epoch_both_ways(
     cfg, stage1, dataset, work: Path, keys: list[str] | None, device: torch.device
 ) -> dict:
     """Cache build + one epoch cached + one epoch uncached, from the same untrained head."""
-    data = open_place_data(dataset, cfg)
-    net = build_network(cfg, stage1, data).to(device)
+    task = PlaceTask(Path(dataset), work, replace(cfg, cache=replace(cfg.cache, enabled=False)),
+                     stage1, progress=False)  # fmt: skip
+    task.setup(device, Distributed(), None)
+    data, net, pipeline = task.data, task.net, task.pipeline
     keys = data.cache_keys if keys is None else keys
     items = [(k, data.paths[k]) for k in keys]
     start = time.perf_counter()
     folder = build_feature_cache(
-        work / "cache", net, items, cfg.head_levels, data.dataset_id, cfg.cache_dtype,
-        cfg.cache_chunk_keyframes, cfg.batch_clouds, cfg.num_workers, progress=False,
+        work / "cache", net, pipeline, items, cfg.head.levels, data.manifest.dataset_id,
+        cfg.cache.dtype, cfg.cache.chunk_keyframes, cfg.batch_clouds, cfg.loop.num_workers,
+        progress=False,
     )  # fmt: skip
     cache_s = time.perf_counter() - start
     cache = FeatureCache(folder, net.kpconv_cfg.num_levels)
     untrained = {k: v.clone() for k, v in net.head.state_dict().items()}
     out = {"preset": cfg.name, "keyframes_cached": len(cache), "cache_build_s": cache_s}
     out["cache_mb_per_keyframe"] = cache.disk_bytes() / len(cache) / 2**20
-    out["cache_dtype"] = cfg.cache_dtype
+    out["cache_dtype"] = cfg.cache.dtype
+    opt = cfg.optimiser
     for mode, source in (("cached", cache), ("uncached", None)):
         net.head.load_state_dict(untrained)
-        opt = torch.optim.Adam(net.head.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        stats = train_epoch(net, net.head, data, source, cfg, 1, opt, device, progress=False)
+        task.optimizer = torch.optim.Adam(
+            net.head.parameters(), lr=opt.lr, weight_decay=opt.weight_decay
+        )
+        task.cache = source
+        t0 = time.perf_counter()
+        stats = task.train_epoch(1)
         _sync(device)
+        stats["epoch_s"] = time.perf_counter() - t0
         out[mode] = stats
         log.info("%s %s: %s", cfg.name, mode, json.dumps(stats))
     out["speedup"] = out["uncached"]["epoch_s"] / out["cached"]["epoch_s"]
-    out["per_cloud_s"] = cost_per_cloud(net, data, keys[:16], device)
-    probe = keys[: min(len(keys), 48)]
-    x_cached = descriptors_cached(net, cache, probe, 8, device)
-    x_plain = descriptors_uncached(net, data.paths, probe, cfg.batch_clouds)
+    out["per_cloud_s"] = cost_per_cloud(net, pipeline, data, keys[:16], device)
+    probe = set(keys[: min(len(keys), 48)])
+    keyframes = [kf for kf in data.manifest.keyframes if kf.id in probe]
+    x_cached, _ = describe_keyframes(
+        CachedHead(net, cache, cfg.name), data.manifest, keyframes, 8, progress=False
+    )
+    uncached = PlaceDescriber(net, pipeline, cfg.name, cfg.batch_clouds)
+    x_plain, _ = describe_keyframes(uncached, data.manifest, keyframes, 8, progress=False)
     out["max_abs_descriptor_diff_after_training"] = float(np.abs(x_cached - x_plain).max())
     out["loss_diff"] = abs(out["cached"]["loss"] - out["uncached"]["loss"])
     return out
@@ -94,11 +104,12 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def cost_per_cloud(net, data, keys: list[str], device: torch.device) -> dict[str, float]:
+def cost_per_cloud(net, pipeline, data, keys: list[str], device: torch.device) -> dict[str, float]:
     """Seconds per cloud of each part of an uncached step: reading + preparing + pyramid,
     encoder forward, head forward + backward (the only part a cached step pays)."""
     start = time.perf_counter()
-    batch = net.collate([read_cloud_ply(data.paths[k]) for k in keys], keys).to(device)
+    describer = PlaceDescriber(net, pipeline, "probe")
+    batch = describer.batch([read_cloud_ply(data.paths[k]) for k in keys], keys).to(device)
     _sync(device)
     prepared = time.perf_counter()
     with torch.no_grad():
@@ -137,17 +148,18 @@ def main() -> int:
         "load_average_start": os.getloadavg(),
     }
     results["demo"] = one_epoch_both_ways(
-        place_preset(args.preset), args.stage1, args.dataset, args.out / args.preset, None, device
+        PRESETS[args.preset], args.stage1, args.dataset, args.out / args.preset, None, device
     )
     if args.paper_tuples:
         kcfg = preset("paper", neighbor_limits=PAPER_LIMITS)
         ckpt = save_checkpoint(
             args.out / "paper_untrained_stage1.pt",
-            {"model": KPFCNN(kcfg).state_dict(), "kpconv_config": kpconv_config_to_dict(kcfg)},
+            {"model": KPFCNN(kcfg).state_dict(), "kpconv_config": config_dict(kcfg)},
         )
         cfg = replace(
-            place_preset("default"), max_tuples_per_epoch=args.paper_tuples, batch_clouds=4
-        )
+            PRESETS["default"], max_tuples_per_epoch=args.paper_tuples, batch_clouds=4,
+            cache=CacheConfig(), loop=LoopConfig(epochs=1),
+        )  # fmt: skip
         data = open_place_data(args.dataset, cfg)
         tuples = data.sampler.epoch_tuples(1, args.paper_tuples)
         needed = list(dict.fromkeys(k for t in tuples for k in step_keys(data.sampler, [t])))

@@ -40,3 +40,14 @@ def tiny_world(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("tiny_world")
     generate_world(tiny_config(), root)
     return root
+
+
+@pytest.fixture(scope="session")
+def tiny_build(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`tiny_world` built into ScanNetPR with the default BuildConfig, once per session; returns
+    the build folder. Treat it as read-only (copy it to break it)."""
+    from cgisnet.scannetpr import BuildConfig, run_build
+
+    out = tmp_path_factory.mktemp("tiny_build")
+    run_build(tiny_world, out, BuildConfig(), progress=False)
+    return out

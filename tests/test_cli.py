@@ -30,3 +30,24 @@ def test_console_script():
         pytest.skip(f"console script {exe} not installed beside this interpreter")
     out = subprocess.run([str(exe), "--help"], capture_output=True, text=True, check=True).stdout
     assert "synth" in out
+
+
+def test_import_pins_reproducible_cpu_kernels():
+    """`import cgisnet` selects AVX2 kernels for torch and MKL on x86-64 (unless the user set
+    them), so results do not depend on which x86-64 CPU runs them (README: reproducible numbers)."""
+    import os
+    import platform
+    import subprocess
+    import sys
+
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        pytest.skip("the pin is for x86-64 CPUs")
+    code = "import cgisnet, os, torch; print(torch.backends.cpu.get_cpu_capability(), os.environ['MKL_CBWR'])"
+    env = {k: v for k, v in os.environ.items() if k not in ("ATEN_CPU_CAPABILITY", "MKL_CBWR")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.split() == ["AVX2", "AVX2"], out.stderr
+    chosen = subprocess.run(
+        [sys.executable, "-c", code], env={**env, "ATEN_CPU_CAPABILITY": "default"},
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert chosen.stdout.split()[0] == "DEFAULT"  # the user's choice wins

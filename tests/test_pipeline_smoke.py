@@ -4,17 +4,20 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from cgisnet.cli import main
-from cgisnet.synth.config import tiny_config
-from cgisnet.synth.world import generate_world
 
 
-def test_tiny_pipeline_end_to_end(tmp_path):
-    # Stage 2 draws negatives from other scenes: the train split needs >= 3 scenes.
-    world = tmp_path / "world"
-    generate_world(tiny_config(scenes=5, scans_per_scene=2), world)
+@pytest.mark.slow
+def test_tiny_pipeline_end_to_end(tiny_world, tmp_path):
+    # Stage 2 draws negatives from other scenes: two scenes in train with the official n* rule
+    # (the intended rule needs three); one rescan each for val and test.
     build, runs, results = tmp_path / "build", tmp_path / "runs", tmp_path / "results"
-    assert main(["build", "--scans", str(world), "--out", str(build), "--no-progress"]) == 0
+    moves = ["scene0000_00=train", "scene0001_01=val"]  # train: scene0000 + scene0002
+    split_of = [arg for m in moves for arg in ("--split-of", m)]
+    assert main(["build", "--scans", str(tiny_world), "--out", str(build), "--no-progress",
+                 *split_of]) == 0  # fmt: skip
     assert main([
         "train-segmentation", "--dataset", str(build), "--out", str(runs / "stage1"),
         "--preset", "small", "--set", "loop.epochs=1", "--set", "batches.epoch_steps=2",
@@ -24,7 +27,8 @@ def test_tiny_pipeline_end_to_end(tmp_path):
     assert stage1.is_file()
     assert main([
         "train-place", "--dataset", str(build), "--out", str(runs / "cgisnet"), "--preset",
-        "demo", "--stage1", str(stage1), "--set", "loop.epochs=1", "--device", "cpu", "--quiet",
+        "demo", "--stage1", str(stage1), "--set", "loop.epochs=1", "--set", "max_tuples_per_epoch=16",
+        "--set", "tuples.other_negative=official", "--device", "cpu", "--quiet",
     ]) == 0  # fmt: skip
     methods = {"cgisnet": str(runs / "cgisnet" / "best.pt"), "random": "random"}
     for name, spec in methods.items():

@@ -16,7 +16,6 @@ same presets) and is idempotent, so a second run reuses what the first made:
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import time
 from dataclasses import dataclass, fields
@@ -115,6 +114,7 @@ def run_demo(cfg: DemoConfig) -> int:
     from cgisnet.report.cli import write_report
     from cgisnet.retrieval.describer import is_checkpoint_spec, load_describer
     from cgisnet.retrieval.evaluate import evaluate_split
+    from cgisnet.retrieval.results import read_results
     from cgisnet.scannetpr.cli import PRESETS as BUILD_PRESETS
     from cgisnet.scannetpr.cli import format_summary
     from cgisnet.scannetpr.pipeline import run_build
@@ -158,7 +158,7 @@ def run_demo(cfg: DemoConfig) -> int:
             )  # fmt: skip
     with step("report"):
         report_md = write_report([results / f"{n}.json" for n in methods], out / "report")
-    recalls = {n: json.loads((results / f"{n}.json").read_text())["recall_at_k"] for n in methods}
+    recalls = {n: read_results(results / f"{n}.json")["recall_at_k"] for n in methods}
     log.info(
         "demo: done in %.0f s. Test Recall@1: %s. Table: %s, figures: %s",
         time.perf_counter() - start,

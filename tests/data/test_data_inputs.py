@@ -25,14 +25,11 @@ from cgisnet.io.cloud import Cloud, read_cloud_ply
 from cgisnet.io.errors import InputError, MissingInputError
 from cgisnet.io.labels import BENCHMARK_NYU40_IDS
 from cgisnet.models import preset
-from cgisnet.scannetpr import BuildConfig, run_build
 
 
 @pytest.fixture(scope="module")
-def manifest(tiny_world, tmp_path_factory):
-    out = tmp_path_factory.mktemp("clouds_build")
-    run_build(tiny_world, out, BuildConfig())
-    return Manifest.read(out)
+def manifest(tiny_build):
+    return Manifest.read(tiny_build)
 
 
 def clouds(manifest, split, grid_m=0.04, max_points=None, seed=0, colour=True):

@@ -11,14 +11,11 @@ from cgisnet.cli import main
 from cgisnet.io.artifacts import Manifest
 from cgisnet.retrieval.database import PlaceDatabase
 from cgisnet.retrieval.results import read_results, stable_part
-from cgisnet.scannetpr import BuildConfig, run_build
 
 
 @pytest.fixture(scope="module")
-def built(tiny_world, tmp_path_factory):
-    out = tmp_path_factory.mktemp("cli_build")
-    run_build(tiny_world, out, BuildConfig(), progress=False)
-    return out
+def built(tiny_build):
+    return tiny_build
 
 
 @pytest.fixture(scope="module")

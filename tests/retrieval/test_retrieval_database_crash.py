@@ -64,6 +64,7 @@ def test_old_folder_is_recovered_when_new_is_incomplete(tmp_path):
     assert check_version(PlaceDatabase.load(folder), {1}) == 1
 
 
+@pytest.mark.slow
 def test_sigkill_mid_save_never_breaks_the_database(tmp_path):
     folder = tmp_path / "db"
     script = textwrap.dedent(
@@ -110,7 +111,7 @@ def corrupt_cases(folder):
 
     return {
         "missing manifest": (lambda: manifest.unlink(), "database.json"),
-        "bad json": (lambda: manifest.write_text("{not json"), "database.json: content"),
+        "bad json": (lambda: manifest.write_text("{not json"), "database.json: line 1"),
         "wrong format": (
             lambda: manifest.write_text(json.dumps({**m, "format": "x"})),
             "database.json: format",

@@ -14,14 +14,11 @@ from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.errors import FormatError, InputError, MissingInputError
 from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.retrieval.extract import aligned_to, extract_split, load_descriptors, save_descriptors
-from cgisnet.scannetpr import BuildConfig, run_build
 
 
 @pytest.fixture(scope="module")
-def built(tiny_world, tmp_path_factory):
-    out = tmp_path_factory.mktemp("extract_build")
-    run_build(tiny_world, out, BuildConfig(), progress=False)
-    return out
+def built(tiny_build):
+    return tiny_build
 
 
 def describe_split(dataset, split, describer, batch_size=16):

@@ -14,15 +14,13 @@ from cgisnet.retrieval.database import PlaceDatabase
 from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.retrieval.extract import database_records
 from cgisnet.retrieval.recognizer import Match, PlaceRecognizer
-from cgisnet.scannetpr import BuildConfig, run_build
 
 
 @pytest.fixture(scope="module")
-def world_db(tiny_world, tmp_path_factory):
+def world_db(tiny_build, tmp_path_factory):
     """A histogram database of every val keyframe, saved; returns (build split, folder)."""
     out = tmp_path_factory.mktemp("recognizer")
-    run_build(tiny_world, out / "build", BuildConfig(), progress=False)
-    manifest = Manifest.read(out / "build")
+    manifest = Manifest.read(tiny_build)
     keyframes = manifest.require_split("val")
     x, _ = describe_keyframes(HistogramDescriptor(), manifest, keyframes, progress=False)
     db = PlaceDatabase.build(x, database_records(manifest, keyframes, "histogram"))

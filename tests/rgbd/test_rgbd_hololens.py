@@ -12,6 +12,8 @@ from cgisnet import scannet
 from cgisnet.geometry import Intrinsics, invert_pose, project_points, transform_points
 from cgisnet.rgbd import FusionConfig, ImportConfig, import_rgbd
 
+pytestmark = pytest.mark.slow  # real data, imported in full
+
 FRAME_STEP = 4  # 94 of the 373 frames, to keep the test fast
 
 

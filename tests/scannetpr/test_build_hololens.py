@@ -21,6 +21,7 @@ def hololens_scans(hololens_office, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("crop", ["official", "visible"])
 def test_hololens_builds_keyframes_database_and_queries(crop, hololens_scans, tmp_path, checks):
     out = tmp_path / crop

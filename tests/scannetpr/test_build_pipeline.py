@@ -42,6 +42,7 @@ def test_official_build_follows_every_rule(official, checks):
     assert "train" in format_summary(report, out)
 
 
+@pytest.mark.slow
 def test_visible_build_keeps_nothing_behind_the_depth(mini_world, official, tmp_path, checks):
     out = tmp_path / "visible"
     report = run_build(mini_world, out, BuildConfig(crop="visible"), progress=False)
@@ -74,6 +75,7 @@ def test_rerun_does_nothing(mini_world, official, checks):
     assert {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()} == mtimes
 
 
+@pytest.mark.slow
 def test_shards_and_workers_give_the_same_bytes(mini_world, official, tmp_path, checks):
     out, _ = official
     want = checks.tree_bytes(out)

@@ -10,6 +10,7 @@ import sys
 import time
 
 import numpy as np
+import pytest
 
 from cgisnet.io.artifacts import Manifest
 from cgisnet.scannetpr import BuildConfig, run_build
@@ -73,6 +74,7 @@ def _markers(out):
     return len(list((out / "scans").glob("*/keyframes.json"))) if (out / "scans").is_dir() else 0
 
 
+@pytest.mark.slow
 def test_kill_9_half_way_then_rerun_is_byte_identical(mini_world, tmp_path, checks):
     args = ["--scans", str(mini_world), "--set", "frame_step=1", "--no-progress"]
     clean = tmp_path / "clean"

@@ -138,6 +138,7 @@ def test_info_poses_intrinsics_agree(tiny_world):
         assert marker["invalid_frames"] == round(cfg.invalid_pose_fraction * cfg.frames_per_scan)
 
 
+@pytest.mark.slow
 def test_labels_agree_and_are_nyu40(tiny_world):
     tsv = read_tsv(tiny_world / "scannetv2-labels.combined.tsv")
     assert all(1 <= v <= 40 for v in tsv.values())
@@ -179,6 +180,7 @@ def test_labels_agree_and_are_nyu40(tiny_world):
         np.testing.assert_array_equal(labels["label"], low_ours)
 
 
+@pytest.mark.slow
 def test_depth_agrees_with_mesh(tiny_world):
     """Back-projected depth pixels lie on the scan's mesh (within the 5 cm vertex spacing)."""
     cfg = tiny_config()

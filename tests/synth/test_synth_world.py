@@ -27,6 +27,7 @@ def _files(root: Path) -> dict[str, bytes]:
     }
 
 
+@pytest.mark.slow
 def test_parallel_generation_is_byte_identical(tiny_world, tmp_path):
     generate_world(tiny_config(workers=2), tmp_path)
     a, b = _files(tiny_world), _files(tmp_path)
@@ -85,6 +86,7 @@ def test_room_types_recur():
     assert all(types.count(t) == 2 for t in set(types)) and len(set(types)) == 7
 
 
+@pytest.mark.slow
 def test_rerun_skips_finished_scans_unless_overwrite(tmp_path):
     cfg = tiny_config(scenes=1, scans_per_scene=2)
     generate_world(cfg, tmp_path)
@@ -139,6 +141,7 @@ def test_never_replaces_folders_it_did_not_write(tmp_path):
     assert (foreign / "scene0000_00.sens").read_bytes() == b"a real scan"
 
 
+@pytest.mark.slow
 def test_another_config_regenerates_and_stale_scans_are_reported(tmp_path, caplog):
     generate_world(tiny_config(scenes=1, scans_per_scene=2), tmp_path)
     pose = (tmp_path / "scans" / "scene0000_00" / "pose" / "0.txt").read_text()

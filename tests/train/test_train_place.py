@@ -90,6 +90,7 @@ def metrics(run) -> list[dict]:
     return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.slow
 def test_encoder_bit_identical_and_same_loss_without_cache(build, stage1, cached_run, tmp_path):
     summary = train_place(
         build,
@@ -118,6 +119,7 @@ def test_encoder_bit_identical_and_same_loss_without_cache(build, stage1, cached
     assert not all(torch.equal(untrained[k], after["head"][k]) for k in untrained)
 
 
+@pytest.mark.slow
 def test_cached_equals_uncached(build, stage1, tmp_path):
     data = open_place_data(build, TINY)
     net, pipeline = build_network(TINY, stage1, data)
@@ -152,6 +154,7 @@ def test_cached_equals_uncached(build, stage1, tmp_path):
         )
 
 
+@pytest.mark.slow
 def test_cache_fingerprint_and_chunk_resume(build, stage1, tmp_path):
     data = open_place_data(build, TINY)
     net, pipeline = build_network(TINY, stage1, data)
@@ -188,6 +191,7 @@ def test_cache_fingerprint_and_chunk_resume(build, stage1, tmp_path):
     assert len(names) == 4
 
 
+@pytest.mark.slow
 def test_exact_resume_and_standalone_checkpoint(build, stage1, cached_run, tmp_path):
     full, full_dir = cached_run
     train_place(build, tmp_path / "part", with_epochs(CACHED, 1), stage1, device="cpu",
@@ -214,6 +218,7 @@ def test_exact_resume_and_standalone_checkpoint(build, stage1, cached_run, tmp_p
     assert best["kpconv_config"]["neighbor_limits"] == [16] * 5
 
 
+@pytest.mark.slow
 def test_no_semantics_trains_the_encoder(build, tmp_path):
     cfg = replace(
         PRESETS["demo_no_semantics"],
@@ -270,6 +275,7 @@ def test_presets_and_cli_help(capsys):
     assert "optimiser.lr (float, default 0.0001)" in listing and "Adam learning rate" in listing
 
 
+@pytest.mark.slow
 def test_ddp_two_cpu_ranks_share_the_epoch(build, stage1, tmp_path):
     """`torchrun` with 2 gloo ranks: every rank's tuples are counted in the epoch record."""
     import subprocess
@@ -280,13 +286,13 @@ def test_ddp_two_cpu_ranks_share_the_epoch(build, stage1, tmp_path):
         sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
         "-m", "cgisnet.cli", "train-place", "--dataset", str(build),
         "--out", str(run), "--preset", "demo", "--stage1", str(stage1), "--set", "loop.epochs=1",
-        "--device", "cpu", "--quiet",
+        "--set", "max_tuples_per_epoch=16", "--device", "cpu", "--quiet",
     ]  # fmt: skip
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 0, done.stderr[-3000:]
     cfg = PRESETS["demo"]
-    tuples = open_place_data(build, cfg).sampler.epoch_tuples(1, cfg.max_tuples_per_epoch)
+    tuples = open_place_data(build, cfg).sampler.epoch_tuples(1, 16)
     steps = [
         tuples[i : i + cfg.tuples_per_step] for i in range(0, len(tuples), cfg.tuples_per_step)
     ]

@@ -20,7 +20,6 @@ from cgisnet.io.artifacts import Manifest
 from cgisnet.io.config import config_to_dict
 from cgisnet.io.errors import ConfigError
 from cgisnet.models.checkpoint import load_checkpoint, load_kpfcnn
-from cgisnet.scannetpr import BuildConfig, run_build
 from cgisnet.train.batches import epoch_batches
 from cgisnet.train.segmentation import PRESETS, train_segmentation
 from cgisnet.train.segmentation_metrics import chance_levels, iou_metrics, per_class_iou
@@ -32,7 +31,7 @@ CFG = replace(
     network=replace(_SMALL.network, seed=5),
     input=replace(_SMALL.input, max_points=400, seed=5),
     batches=replace(_SMALL.batches, epoch_steps=3, batch_num=2.0, calibration_clouds=8),
-    loop=replace(_SMALL.loop, epochs=4, num_workers=0, seed=5),
+    loop=replace(_SMALL.loop, epochs=3, num_workers=0, seed=5),
 )
 EPOCHS = CFG.loop.epochs
 
@@ -52,10 +51,8 @@ train_segmentation(sys.argv[2], sys.argv[3], cfg, "cpu")
 
 
 @pytest.fixture(scope="module")
-def build(tiny_world, tmp_path_factory):
-    out = tmp_path_factory.mktemp("seg_build")
-    run_build(tiny_world, out, BuildConfig())
-    return out
+def build(tiny_build):
+    return tiny_build
 
 
 @pytest.fixture(scope="module")
@@ -86,19 +83,21 @@ def assert_same_run(full_dir, resumed_dir):
         assert [r[key] for r in records] == [r[key] for r in want], key
 
 
+@pytest.mark.slow
 def test_stopped_and_resumed_run_ends_with_identical_weights(build, full_run, tmp_path):
     # First half, then a new call resuming from last.pt (global RNG disturbed in between).
-    train_segmentation(build, tmp_path, with_epochs(CFG, 2), "cpu")
+    train_segmentation(build, tmp_path, with_epochs(CFG, 1), "cpu")
     torch.rand(11)
     np.random.default_rng().random()
     # What a kill between logging an epoch and checkpointing it leaves behind.
     with open(tmp_path / "metrics.jsonl", "a") as f:
-        f.write(json.dumps({"epoch": 3, "val_miou": -1.0}) + "\n")
+        f.write(json.dumps({"epoch": 2, "val_miou": -1.0}) + "\n")
     summary = train_segmentation(build, tmp_path, CFG, "cpu")
-    assert summary["epochs"] == 4
+    assert summary["epochs"] == EPOCHS
     assert_same_run(full_run[0], tmp_path)
 
 
+@pytest.mark.slow
 def test_sigkilled_run_resumes_to_identical_weights(build, full_run, tmp_path):
     args = [sys.executable, "-c", TRAIN_SCRIPT, json.dumps(config_to_dict(CFG)), str(build),
             str(tmp_path)]  # fmt: skip
@@ -114,6 +113,7 @@ def test_sigkilled_run_resumes_to_identical_weights(build, full_run, tmp_path):
     assert_same_run(full_run[0], tmp_path)
 
 
+@pytest.mark.slow
 def test_run_writes_checkpoints_plots_and_a_rebuildable_network(build, full_run):
     out, summary = full_run
     names = ("last.pt", "best.pt", "metrics.jsonl", "curves.png", "confusion.png", "config.json",
@@ -130,7 +130,7 @@ def test_run_writes_checkpoints_plots_and_a_rebuildable_network(build, full_run)
     assert (
         net.neighbor_limits is not None and list(net.neighbor_limits) == summary["neighbor_limits"]
     )
-    assert summary["max_in_points"] == 400 and summary["epochs"] == 4
+    assert summary["max_in_points"] == 400 and summary["epochs"] == EPOCHS
     manifest = Manifest.read(build)
     pipeline = InputPipeline(CFG.input, net.first_subsampling_dl_m, manifest.grid_m)
     sample = SegmentationClouds(manifest, "val", pipeline)[0]
@@ -143,7 +143,7 @@ def test_run_writes_checkpoints_plots_and_a_rebuildable_network(build, full_run)
     assert load_checkpoint(out / "best.pt")["epoch"] == best["epoch"] == summary["best_epoch"]
     lrs = [r["lr"] for r in records]
     opt = CFG.optimiser
-    np.testing.assert_allclose(lrs, [opt.lr * opt.lr_decay_per_epoch**e for e in range(4)])
+    np.testing.assert_allclose(lrs, [opt.lr * opt.lr_decay_per_epoch**e for e in range(EPOCHS)])
     assert set(records[0]["val_iou"]) >= {"wall", "floor", "otherfurniture"}
     assert summary["chance"]["classes_present"] == records[0]["val_classes_present"]
     run_config = json.loads((out / "config.json").read_text())
@@ -152,9 +152,10 @@ def test_run_writes_checkpoints_plots_and_a_rebuildable_network(build, full_run)
     assert json.loads((out / "summary.json").read_text())["best_epoch"] == summary["best_epoch"]
 
 
+@pytest.mark.slow
 def test_resume_with_other_settings_is_refused(build, full_run):
     out, _ = full_run
-    other = replace(with_epochs(CFG, 5), optimiser=replace(CFG.optimiser, lr=0.5))
+    other = replace(with_epochs(CFG, EPOCHS + 1), optimiser=replace(CFG.optimiser, lr=0.5))
     with pytest.raises(ConfigError, match=r"optimiser\.lr"):
         train_segmentation(build, out, other, "cpu")
 
@@ -212,6 +213,7 @@ def test_iou_and_chance_levels_against_loops_and_simulation():
     assert simulated(prior) == pytest.approx(chance["prior"], rel=0.02)
 
 
+@pytest.mark.slow
 def test_cli_trains_and_resumes(build, tmp_path):
     from cgisnet.cli import main
 

@@ -8,10 +8,10 @@ file does not follow its format, or a `MissingInputError` when a listed file is 
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -89,8 +89,19 @@ class QueryTruth:
     matches: tuple[str, ...]
 
 
+class _JsonArtifact:
+    """An artifact read from one JSON file by `from_doc` (which checks it)."""
+
+    what: ClassVar[str]
+
+    @classmethod
+    def read(cls, path: str | Path):
+        path = Path(path)
+        return cls.from_doc(read_json(path, cls.what), path)
+
+
 @dataclass(frozen=True)
-class GroundTruth:
+class GroundTruth(_JsonArtifact):
     """`eval/<split>.json`: the database (greedy rule), the queries and their true matches."""
 
     split: str
@@ -99,10 +110,7 @@ class GroundTruth:
     database: tuple[str, ...]
     queries: tuple[QueryTruth, ...]
 
-    @classmethod
-    def read(cls, path: str | Path) -> GroundTruth:
-        path = Path(path)
-        return cls.from_doc(read_json(path, "evaluation ground truth"), path)
+    what: ClassVar[str] = "evaluation ground truth"
 
     @classmethod
     def from_doc(cls, doc: Any, path: str | Path = "eval.json") -> GroundTruth:
@@ -139,7 +147,7 @@ class ScanTuples:
 
 
 @dataclass(frozen=True)
-class PlaceTuples:
+class PlaceTuples(_JsonArtifact):
     """`tuples/<split>.json`: per scan, positives (< positive_m) and negatives (> negative_m)."""
 
     path: Path
@@ -149,10 +157,7 @@ class PlaceTuples:
     scans: dict[str, ScanTuples]
     """In the split's scan order."""
 
-    @classmethod
-    def read(cls, path: str | Path) -> PlaceTuples:
-        path = Path(path)
-        return cls.from_doc(read_json(path, "training tuples"), path)
+    what: ClassVar[str] = "training tuples"
 
     @classmethod
     def from_doc(cls, doc: Any, path: str | Path = "tuples.json") -> PlaceTuples:
@@ -242,13 +247,9 @@ class Manifest:
         return self.layout.root
 
     @property
-    def config(self) -> dict:
-        return dict(self.doc.get("config") or {})
-
-    @property
     def grid_m(self) -> float:
         """The grid of the stored clouds (the build's `grid_m`)."""
-        return float(self.config.get("grid_m") or 0.04)
+        return float((self.doc.get("config") or {}).get("grid_m") or 0.04)
 
     @property
     def splits(self) -> dict[str, list[str]]:
@@ -291,14 +292,6 @@ class Manifest:
 
     def tuples(self, split: str) -> PlaceTuples:
         return PlaceTuples.read(self._listed("tuples", split))
-
-
-def keyframe_columns(keyframes: Sequence[Keyframe]) -> tuple[list[str], np.ndarray, np.ndarray]:
-    """(ids, scans (n,) object array, centroids (n, 3) float64) of keyframes."""
-    ids = [kf.id for kf in keyframes]
-    scans = np.array([kf.scan for kf in keyframes], dtype=object)
-    centroids = np.array([kf.centroid_world for kf in keyframes], np.float64).reshape(-1, 3)
-    return ids, scans, centroids
 
 
 def read_scan_record(path: str | Path) -> dict:

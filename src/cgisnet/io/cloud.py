@@ -14,19 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from cgisnet.io.errors import FormatError
-from cgisnet.io.ply import ply_bytes, read_ply, vertex_table, write_ply
+from cgisnet.io.ply import XYZ_RGB_FIELDS, ply_bytes, read_ply, vertex_table, write_ply
 
-CLOUD_DTYPE = np.dtype(
-    [
-        ("x", "<f4"),
-        ("y", "<f4"),
-        ("z", "<f4"),
-        ("red", "u1"),
-        ("green", "u1"),
-        ("blue", "u1"),
-        ("label", "<i4"),
-    ]
-)
+CLOUD_DTYPE = np.dtype([*XYZ_RGB_FIELDS, ("label", "<i4")])
 _LABEL_NAMES = ("label", "class")
 _HEADER_COMMENT = "cgisnet keyframe cloud: camera frame (x right, y down, z forward), metres"
 

@@ -30,6 +30,16 @@ PLY_TYPES = {
 }
 """numpy dtype string → PLY type name."""
 
+XYZ_RGB_FIELDS: tuple[tuple[str, str], ...] = (
+    ("x", "<f4"),
+    ("y", "<f4"),
+    ("z", "<f4"),
+    ("red", "u1"),
+    ("green", "u1"),
+    ("blue", "u1"),
+)
+"""The vertex properties every point file of the project starts with (float32 xyz, uchar rgb)."""
+
 FACE_DTYPE = np.dtype([("n", "u1"), ("v", "<i4", (3,))])
 """A triangle as PLY stores it (`list uchar int vertex_indices`): packed, 13 bytes."""
 

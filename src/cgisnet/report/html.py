@@ -63,6 +63,28 @@ def _cell(kid: str, thumbs: set[str], cls: str, caption: str) -> str:
     return f'<td class="{cls}">{img}{caption}</td>'
 
 
+def _render_thumbnails(results, wanted, out_dir: Path, data_root, thumb_px: int) -> set[str]:
+    """The keyframes of `wanted` whose thumbnail could be rendered (the others get placeholders)."""
+    thumbs: set[str] = set()
+    failed = 0
+    for kid in tqdm(wanted, desc="thumbnails", unit="cloud", leave=False):
+        png = out_dir / "thumbs" / thumbnail_name(kid)
+        ply = cloud_path(results, kid, data_root)
+        try:
+            if ply is None:
+                raise FileNotFoundError(f"no cloud path recorded for {kid}")
+            write_thumbnail(ply, png, thumb_px)
+            thumbs.add(kid)
+        except (OSError, ValueError) as exc:
+            failed += 1
+            log.debug("thumbnail of %s: %s", kid, exc)
+    if failed:
+        log.warning(
+            "%d of %d clouds could not be rendered (placeholders shown)", failed, len(wanted)
+        )
+    return thumbs
+
+
 def write_query_page(
     results: dict,
     out_dir: str | Path,
@@ -85,24 +107,7 @@ def write_query_page(
         if thumbnail_limit is not None and rank >= thumbnail_limit:
             break
         wanted += [queries[i]["id"], *queries[i]["retrieved"]]
-    wanted = list(dict.fromkeys(wanted))
-    thumbs: set[str] = set()
-    failed = 0
-    for kid in tqdm(wanted, desc="thumbnails", unit="cloud", leave=False):
-        png = out_dir / "thumbs" / thumbnail_name(kid)
-        ply = cloud_path(results, kid, data_root)
-        try:
-            if ply is None:
-                raise FileNotFoundError(f"no cloud path recorded for {kid}")
-            write_thumbnail(ply, png, thumb_px)
-            thumbs.add(kid)
-        except (OSError, ValueError) as exc:
-            failed += 1
-            log.debug("thumbnail of %s: %s", kid, exc)
-    if failed:
-        log.warning(
-            "%d of %d clouds could not be rendered (placeholders shown)", failed, len(wanted)
-        )
+    thumbs = _render_thumbnails(results, list(dict.fromkeys(wanted)), out_dir, data_root, thumb_px)
 
     n_fail = sum(1 for q in queries if q["success"][:1] != [True])
     title = f"{results['method']} — {results['dataset'].get('name')} / {results['dataset'].get('split')}"

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from cgisnet.io.errors import FormatError
-from cgisnet.io.jsonio import to_jsonable
+from cgisnet.io.jsonio import read_json, to_jsonable
 
 DATABASE_FORMAT = "cgisnet.place_database/1"
 MANIFEST_NAME = "database.json"
@@ -58,13 +58,9 @@ def is_complete(folder: Path) -> bool:
 def read_manifest(path: Path) -> dict:
     """The parsed `database.json`, with its format and field types checked."""
     try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise FormatError(path, "file", "a place-database manifest", "no such file") from exc
-    except OSError as exc:  # e.g. the "folder" is a file
+        manifest = read_json(path, "a place-database manifest")
+    except OSError as exc:  # missing, or the "folder" is a file
         raise FormatError(path, "file", "a place-database manifest", str(exc)) from exc
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise FormatError(path, "content", "valid JSON", str(exc)) from exc
     if not isinstance(manifest, dict) or manifest.get("format") != DATABASE_FORMAT:
         found = manifest.get("format") if isinstance(manifest, dict) else type(manifest).__name__
         raise FormatError(path, "format", DATABASE_FORMAT, repr(found))

@@ -131,12 +131,6 @@ def evaluate_descriptors(
         "search_s_per_query": evaluation["search_seconds"] / nq,
         "database_build_s": build_s,
     }
-    is_db = np.zeros(len(table), bool)
-    is_db[db_idx] = True
-    kf_meta = {
-        m["id"]: {"scan": m["scan"], "scene": m["scene"], "cloud": m["cloud"], "database": bool(b)}
-        for m, b in zip(meta, is_db, strict=True)
-    }
     r1 = evaluation["recall_at_k"].get("1")
     log.info(
         "%s: %d database, %d queries, Recall@1 %s",
@@ -152,9 +146,23 @@ def evaluate_descriptors(
         protocol=cfg.record(truth),
         timing=timing,
         config=config,
-        keyframes=kf_meta,
+        keyframes=_keyframe_records(meta, db_idx),
         checkpoint=checkpoint,
     )
+
+
+def _keyframe_records(meta: list[dict], db_idx: np.ndarray) -> dict:
+    """results.json's `keyframes`: scan, scene, cloud and database membership of each keyframe."""
+    in_db = set(db_idx.tolist())
+    return {
+        m["id"]: {
+            "scan": m["scan"],
+            "scene": m["scene"],
+            "cloud": m["cloud"],
+            "database": i in in_db,
+        }
+        for i, m in enumerate(meta)
+    }
 
 
 def evaluate_split(

@@ -201,15 +201,38 @@ def evaluate_retrieval(
     recall = recall_from_hits(hits, ks)
     answerable = np.array([len(m) > 0 for m in matches], bool)
 
-    per_scene = {}
+    return {
+        "counts": {
+            "database": n,
+            "queries": len(query),
+            "unanswerable_queries": int((~answerable).sum()),
+            "success_m": float(success_m),
+        },
+        "recall_at_k": {str(k): v for k, v in recall.items()},
+        "recall_at_top_1_percent": (
+            {"k": k1p, "recall": recall_from_hits(hits, [k1p])[k1p]} if k1p else None
+        ),
+        "per_scene": _per_scene(query, database, hits, ks),
+        "top1": _top1(query, database, ranked, dist, hits),
+        "queries": _query_records(query, database, ranked, dist, hits, answerable, store_k),
+        "search_seconds": search_seconds,
+    }
+
+
+def _per_scene(query: KeyframeTable, database: KeyframeTable, hits, ks) -> dict:
+    out = {}
     for scene in sorted(set(query.scenes.tolist())):
         rows = query.scenes == scene
-        per_scene[scene] = {
+        out[scene] = {
             "queries": int(rows.sum()),
             "database": int((database.scenes == scene).sum()),
             "recall_at_k": {str(k): v for k, v in recall_from_hits(hits[rows], ks).items()},
         }
+    return out
 
+
+def _top1(query: KeyframeTable, database: KeyframeTable, ranked, dist, hits) -> dict:
+    """How far the top-1 place is, and how close in descriptor space, split by success."""
     top1 = ranked[:, 0] if len(ranked) else np.zeros(0, np.int64)
     has_top1 = top1 >= 0
     safe = np.where(has_top1, top1, 0)
@@ -217,8 +240,18 @@ def evaluate_retrieval(
     centroid_m = np.linalg.norm(database.centroids_world[safe] - query.centroids_world, axis=1)
     success1 = hits[:, 0] if len(hits) else np.zeros(0, bool)
     d1 = np.asarray(dist, np.float64)[:, 0] if len(dist) else np.zeros(0)
+    return {
+        "same_scan_fraction": float(same_scan.mean()) if len(query) else 0.0,
+        "success_centroid_m": _stats(centroid_m[success1]),
+        "same_scan_centroid_m": _stats(centroid_m[same_scan]),
+        "descriptor_l2_success": _stats(d1[success1]),
+        "descriptor_l2_failure": _stats(d1[has_top1 & ~success1]),
+    }
 
-    width = min(store_k, k_search)
+
+def _query_records(query, database, ranked, dist, hits, answerable, store_k) -> list[dict]:
+    """One record per query: its first `store_k` places, distances, successes."""
+    width = min(store_k, ranked.shape[1])
     r_all = ranked[:, :width]
     keep_all = r_all >= 0
     r_safe = np.where(keep_all, r_all, 0)
@@ -228,10 +261,10 @@ def evaluate_retrieval(
     )
     first = np.where(hits.any(axis=1), hits.argmax(axis=1) + 1, 0)
     dist_all = np.asarray(dist, np.float64)[:, :width]
-    queries = []
+    records = []
     for q in range(len(query)):  # one record per query: the output itself is per query
         keep = keep_all[q]
-        queries.append(
+        records.append(
             {
                 "id": query.ids[q],
                 "retrieved": [database.ids[i] for i in r_all[q][keep]],
@@ -245,25 +278,4 @@ def evaluate_retrieval(
                 "answerable": bool(answerable[q]),
             }
         )
-    return {
-        "counts": {
-            "database": n,
-            "queries": len(query),
-            "unanswerable_queries": int((~answerable).sum()),
-            "success_m": float(success_m),
-        },
-        "recall_at_k": {str(k): v for k, v in recall.items()},
-        "recall_at_top_1_percent": (
-            {"k": k1p, "recall": recall_from_hits(hits, [k1p])[k1p]} if k1p else None
-        ),
-        "per_scene": per_scene,
-        "top1": {
-            "same_scan_fraction": float(same_scan.mean()) if len(query) else 0.0,
-            "success_centroid_m": _stats(centroid_m[success1]),
-            "same_scan_centroid_m": _stats(centroid_m[same_scan]),
-            "descriptor_l2_success": _stats(d1[success1]),
-            "descriptor_l2_failure": _stats(d1[has_top1 & ~success1]),
-        },
-        "queries": queries,
-        "search_seconds": search_seconds,
-    }
+    return records

@@ -158,8 +158,64 @@ def import_rgbd(source: Path, out_root: Path, config: ImportConfig | None = None
 
     prepare_scan_dir(scan_dir, source)
     fusion = VoxelFusion(config.fusion, depth_intr, color_intr, invert_pose(seq.color_to_depth))
+    records, skipped, reasons = _import_frames(
+        frames, seq, source, scan_dir, fusion, (color_size, depth_size), config
+    )
+    if not records:
+        shutil.rmtree(scan_dir)
+        _raise_no_frames(source, frames, reasons)
+
+    if len(skipped) > MAX_SKIP_WARNINGS:
+        log.warning(
+            "%d frames skipped in all (import.json lists each with its reason)", len(skipped)
+        )
+    fine = fusion.result()
+    coarse = fine.subsampled(config.fusion.coarse_voxel_m)
+    _write_scan_files(scan_dir, seq, color_intr, depth_intr, len(records), fine, coarse)
+    summary = ImportSummary(
+        scan_dir=scan_dir,
+        layout=seq.layout,
+        frames_imported=len(records),
+        frames_skipped=len(skipped),
+        skipped_by_reason=dict(reasons),
+        fused_points=len(fine),
+        coarse_points=len(coarse),
+        bounds_min_m=fine.xyz.min(0).tolist() if len(fine) else [],
+        bounds_max_m=fine.xyz.max(0).tolist() if len(fine) else [],
+        seconds=round(time.perf_counter() - t0, 3),
+    )
+    if not len(fine):
+        log.warning("%s: the fused reconstruction is empty (too few overlapping frames?)", scan_id)
+    intrinsics = {
+        "origin": intr_origin,
+        "color": dataclasses.asdict(color_intr),
+        "depth": dataclasses.asdict(depth_intr),
+    }
+    record = {
+        "format": "cgisnet-rgbd-import",
+        "version": 1,
+        "source": str(source.resolve()),
+        "layout": seq.layout,
+        "scan_id": scan_id,
+        "scene_id": scannet.scene_id_of(scan_id),
+        "labels": None,
+        "intrinsics": intrinsics,
+        "depth_units_per_m": seq.depth_units_per_m,
+        "config": dataclasses.asdict(config),
+        "summary": summary.to_json(),
+        "frames": records,
+        "skipped": skipped,
+    }
+    write_json(scan_dir / "import.json", record)  # last: marks the import complete
+    log.info(summary.line())
+    return summary
+
+
+def _import_frames(frames, seq, source: Path, scan_dir: Path, fusion, sizes, config):
+    """Write every usable frame into the scan and fuse it; (records, skipped, reasons)."""
+    color_size, depth_size = sizes
     records, skipped, reasons = [], [], Counter()
-    bar = tqdm(frames, desc=f"import {scan_id}", unit="frame", disable=not config.progress)
+    bar = tqdm(frames, desc=f"import {scan_dir.name}", unit="frame", disable=not config.progress)
     for f in bar:
         try:
             color, depth_mm, copy = _load_frame(f, seq, color_size, depth_size)
@@ -186,53 +242,7 @@ def import_rgbd(source: Path, out_root: Path, config: ImportConfig | None = None
             }
         )
     bar.close()
-    if not records:
-        shutil.rmtree(scan_dir)
-        _raise_no_frames(source, frames, reasons)
-
-    if len(skipped) > MAX_SKIP_WARNINGS:
-        log.warning(
-            "%d frames skipped in all (import.json lists each with its reason)", len(skipped)
-        )
-    fine = fusion.result()
-    coarse = fine.subsampled(config.fusion.coarse_voxel_m)
-    _write_scan_files(scan_dir, seq, color_intr, depth_intr, len(records), fine, coarse)
-    summary = ImportSummary(
-        scan_dir=scan_dir,
-        layout=seq.layout,
-        frames_imported=len(records),
-        frames_skipped=len(skipped),
-        skipped_by_reason=dict(reasons),
-        fused_points=len(fine),
-        coarse_points=len(coarse),
-        bounds_min_m=fine.xyz.min(0).tolist() if len(fine) else [],
-        bounds_max_m=fine.xyz.max(0).tolist() if len(fine) else [],
-        seconds=round(time.perf_counter() - t0, 3),
-    )
-    if not len(fine):
-        log.warning("%s: the fused reconstruction is empty (too few overlapping frames?)", scan_id)
-    record = {
-        "format": "cgisnet-rgbd-import",
-        "version": 1,
-        "source": str(source.resolve()),
-        "layout": seq.layout,
-        "scan_id": scan_id,
-        "scene_id": scannet.scene_id_of(scan_id),
-        "labels": None,
-        "intrinsics": {
-            "origin": intr_origin,
-            "color": dataclasses.asdict(color_intr),
-            "depth": dataclasses.asdict(depth_intr),
-        },
-        "depth_units_per_m": seq.depth_units_per_m,
-        "config": dataclasses.asdict(config),
-        "summary": summary.to_json(),
-        "frames": records,
-        "skipped": skipped,
-    }
-    write_json(scan_dir / "import.json", record)  # last: marks the import complete
-    log.info(summary.line())
-    return summary
+    return records, skipped, reasons
 
 
 def _write_scan_files(

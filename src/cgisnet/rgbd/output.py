@@ -10,6 +10,7 @@ from pathlib import Path
 
 from cgisnet.io.atomic import atomic_write_bytes
 from cgisnet.io.errors import InputError, OutputExistsError
+from cgisnet.io.jsonio import read_json_or_none
 
 log = logging.getLogger(__name__)
 
@@ -87,11 +88,10 @@ def read_finished(scan_dir: Path) -> dict | None:
     marker = scan_dir / MARKER
     if not marker.is_file():
         return None
-    try:
-        return json.loads(marker.read_text())
-    except (OSError, ValueError):
+    done = read_json_or_none(marker)
+    if done is None:
         log.warning("%s is unreadable; the import will be redone", marker)
-        return None
+    return done
 
 
 def owned_names(scan_id: str) -> set[str]:

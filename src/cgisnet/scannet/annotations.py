@@ -18,6 +18,7 @@ import numpy as np
 
 from cgisnet.io.atomic import atomic_write_text
 from cgisnet.io.errors import FormatError
+from cgisnet.io.jsonio import read_json
 
 log = logging.getLogger(__name__)
 
@@ -36,14 +37,6 @@ class SegGroup:
     """Raw category, looked up in `scannetv2-labels.combined.tsv`."""
 
 
-def _load_json(path: Path) -> object:
-    try:
-        with open(path, encoding="utf-8") as f:
-            return json.load(f)
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise FormatError(path, "JSON", "a valid JSON document", str(e)) from e
-
-
 def _int_list(path: Path, field_name: str, value: object) -> list[int]:
     if not isinstance(value, list):
         raise FormatError(path, field_name, "a list of integers", type(value).__name__)
@@ -59,7 +52,7 @@ def _int_list(path: Path, field_name: str, value: object) -> list[int]:
 def read_aggregation(path: str | Path) -> list[SegGroup]:
     """The segment groups of a `*.aggregation.json`, in file order."""
     path = Path(path)
-    doc = _load_json(path)
+    doc = read_json(path, "a ScanNet aggregation file")
     if not isinstance(doc, dict) or "segGroups" not in doc:
         raise FormatError(path, "segGroups", "a JSON object with key 'segGroups'")
     groups_json = doc["segGroups"]
@@ -109,16 +102,10 @@ def write_aggregation(
 def read_segs(path: str | Path) -> np.ndarray:
     """The per-vertex segment ids (int64) of a `*.segs.json`."""
     path = Path(path)
-    doc = _load_json(path)
+    doc = read_json(path, "a ScanNet segments file")
     if not isinstance(doc, dict) or "segIndices" not in doc:
         raise FormatError(path, "segIndices", "a JSON object with key 'segIndices'")
-    values = doc["segIndices"]
-    if not isinstance(values, list):
-        raise FormatError(path, "segIndices", "a list of integers", type(values).__name__)
-    arr = np.asarray(values) if values else np.zeros(0, np.int64)
-    if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.integer):
-        raise FormatError(path, "segIndices", "a flat list of integers", f"dtype {arr.dtype}")
-    return arr.astype(np.int64)
+    return np.asarray(_int_list(path, "segIndices", doc["segIndices"]), np.int64)
 
 
 def write_segs(

@@ -13,19 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from cgisnet.io.errors import FormatError
-from cgisnet.io.ply import read_ply, vertex_table, write_ply
+from cgisnet.io.ply import XYZ_RGB_FIELDS, read_ply, vertex_table, write_ply
 
 log = logging.getLogger(__name__)
 
-_VERTEX_FIELDS = [
-    ("x", "<f4"),
-    ("y", "<f4"),
-    ("z", "<f4"),
-    ("red", "u1"),
-    ("green", "u1"),
-    ("blue", "u1"),
-    ("alpha", "u1"),
-]
+_VERTEX_FIELDS = [*XYZ_RGB_FIELDS, ("alpha", "u1")]
 _LABEL_FIELD = ("label", "<u2")
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from cgisnet.io.atomic import atomic_write_text
+from cgisnet.io.jsonio import read_json_or_none
 from cgisnet.scannet import (
     ScanInfo,
     SensHeader,
@@ -243,8 +244,4 @@ def config_digest(cfg: SynthConfig) -> str:
 
 def read_marker(scan_dir: Path) -> dict | None:
     """A finished scan's statistics, or None if the scan is absent or unfinished."""
-    path = scan_dir / MARKER
-    try:
-        return json.loads(path.read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
-        return None
+    return read_json_or_none(scan_dir / MARKER)

@@ -118,7 +118,7 @@ _DEMO = replace(
     optimiser=AdamConfig(lr=1e-3),
     tuples_per_step=4,
     max_tuples_per_epoch=128,
-    loop=LoopConfig(epochs=16),
+    loop=LoopConfig(epochs=16, num_threads=1),  # results depend on the thread count: fix it
 )
 
 PRESETS: dict[str, PlaceConfig] = {
@@ -143,7 +143,7 @@ PRESETS: dict[str, PlaceConfig] = {
         cache=CacheConfig(enabled=False),
         input=InputConfig(max_points=2000),
         max_tuples_per_epoch=64,
-        loop=LoopConfig(epochs=2),
+        loop=LoopConfig(epochs=2, num_threads=1),
     ),
 }
 """Named stage-2 configurations."""
