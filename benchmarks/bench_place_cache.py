@@ -59,7 +59,7 @@ def one_epoch_both_ways(
     task.setup(device, Distributed(), None)
     data, net, pipeline = task.data, task.net, task.pipeline
     keys = data.cache_keys if keys is None else keys
-    items = [(k, data.paths[k]) for k in keys]
+    items = [(k, data.paths[k], None) for k in keys]
     start = time.perf_counter()
     folder = build_feature_cache(
         work / "cache", net, pipeline, items, cfg.head.levels, data.manifest.dataset_id,

@@ -20,10 +20,10 @@ from cgisnet.data.inputs import (
     regrid,
     sample_of,
 )
-from cgisnet.io.artifacts import Manifest
 from cgisnet.io.cloud import Cloud, read_cloud_ply
 from cgisnet.io.errors import InputError, MissingInputError
 from cgisnet.io.labels import BENCHMARK_NYU40_IDS
+from cgisnet.io.manifest import Manifest
 from cgisnet.models import preset
 
 
@@ -34,7 +34,8 @@ def manifest(tiny_build):
 
 def clouds(manifest, split, grid_m=0.04, max_points=None, seed=0, colour=True):
     cfg = InputConfig(max_points=max_points, use_colour=colour, seed=seed)
-    return SegmentationClouds(manifest, split, InputPipeline(cfg, grid_m, manifest.grid_m))
+    pipeline = InputPipeline(cfg, grid_m, manifest.grid_m)
+    return SegmentationClouds(manifest, manifest.split_keyframes(split), pipeline)
 
 
 def test_items_hold_the_stored_cloud_features_and_targets(manifest):
@@ -169,7 +170,7 @@ def test_place_input_is_deterministic_and_order_free(manifest):
     np.testing.assert_array_equal(
         pipeline.place_input(cloud).xyz, pipeline.place_input(shuffled).xyz
     )
-    items = PlaceInputs([(kf.id, manifest.cloud_path(kf))], pipeline)
+    items = PlaceInputs([(kf.id, manifest.cloud_path(kf), None)], pipeline)
     np.testing.assert_array_equal(items[0].xyz, a.xyz)
     with pytest.raises(InputError, match="no points"):
         pipeline.place_input(Cloud(cloud.xyz[:0], cloud.rgb[:0], cloud.label[:0]), "empty")
@@ -185,3 +186,29 @@ def test_pipeline_round_trips_through_its_record():
         ).labels
         is None
     )
+
+
+def test_training_draws_vary_and_evaluation_does_not(manifest):
+    """Stage 2 (official loader): every training load draws its own point subset and grid
+    rotation; draw d is always the same input; the evaluation input is fixed and unrotated."""
+    kf = max(manifest.split_keyframes("train"), key=lambda k: k.num_points)
+    cloud = read_cloud_ply(manifest.cloud_path(kf))
+    pipeline = InputPipeline(InputConfig(max_points=1000), 0.08, manifest.grid_m)  # capped
+    collate = Collate(preset("small").pyramid(random_grid_rotation=True))
+
+    def load(draw):
+        sample = pipeline.place_input(cloud, kf.id, draw)
+        return sample, collate([sample])
+
+    (e1, b_e1), (e2, b_e2) = load(None), load(None)
+    (d0, b_d0), (d0b, b_d0b), (d1, b_d1) = load(0), load(0), load(1)
+    assert e1.seed is None and d0.seed is not None  # evaluation inputs are never rotated
+    np.testing.assert_array_equal(e1.xyz, e2.xyz)
+    assert torch.equal(b_e1.points[1], b_e2.points[1])
+    np.testing.assert_array_equal(d0.xyz, d0b.xyz)  # a draw is reproducible
+    assert torch.equal(b_d0.points[1], b_d0b.points[1])
+    assert not np.array_equal(d0.xyz, d1.xyz)  # another draw: other points
+    assert not torch.equal(b_d0.points[2], b_d1.points[2])  # and another grid orientation
+    alone, together = collate([d0]), collate([d1, d0])  # a cloud's pyramid ignores its batch-mates
+    n1 = len(alone.points[1])
+    assert torch.equal(alone.points[1], together.points[1][-n1:])

@@ -11,12 +11,12 @@ from cgisnet.io.artifacts import (
     EVAL_FORMAT,
     MANIFEST_FORMAT,
     GroundTruth,
-    Manifest,
     PlaceTuples,
     read_scan_record,
 )
 from cgisnet.io.errors import FormatError, InputError, MissingInputError
 from cgisnet.io.layout import BuildLayout, RunLayout, keyframe_id
+from cgisnet.io.manifest import Manifest
 
 
 def keyframe(scan="scene0000_00", frame=15, split="test"):

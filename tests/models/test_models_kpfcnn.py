@@ -55,7 +55,9 @@ def test_batch_of_two_equals_each_alone():
 def test_gradients_reach_every_learnable_parameter():
     net = KPFCNN(CFG).train()
     batch = collate_clouds(
-        [room_cloud(600, 2), room_cloud(400, 3)], CFG.pyramid(True), np.random.default_rng(0)
+        [room_cloud(600, 2), room_cloud(400, 3)],
+        CFG.pyramid(True),
+        [np.random.default_rng(0), np.random.default_rng(1)],
     )
     with torch.no_grad():  # make offsets non-trivial so every term is active
         for name, p in net.named_parameters():

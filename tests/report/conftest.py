@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cgisnet.io.artifacts import GroundTruth, Keyframe
+from cgisnet.io.artifacts import GroundTruth
 from cgisnet.io.cloud import write_cloud_ply
+from cgisnet.io.manifest import Keyframe
 from cgisnet.retrieval.evaluate import ProtocolConfig, evaluate_descriptors
 from cgisnet.retrieval.results import write_results
 from cgisnet.scannetpr.ground_truth import ground_truth_document

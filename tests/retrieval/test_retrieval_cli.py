@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cgisnet.cli import main
-from cgisnet.io.artifacts import Manifest
+from cgisnet.io.manifest import Manifest
 from cgisnet.retrieval.database import PlaceDatabase
 from cgisnet.retrieval.results import read_results, stable_part
 

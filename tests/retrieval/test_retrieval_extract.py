@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from cgisnet.baselines import HistogramDescriptor, RandomDescriptor
-from cgisnet.io.artifacts import Manifest
 from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.errors import FormatError, InputError, MissingInputError
+from cgisnet.io.manifest import Manifest
 from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.retrieval.extract import aligned_to, extract_split, load_descriptors, save_descriptors
 

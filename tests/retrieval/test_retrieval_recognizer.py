@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from cgisnet.baselines import HistogramDescriptor, RandomConfig, RandomDescriptor
-from cgisnet.io.artifacts import Manifest
 from cgisnet.io.cloud import read_cloud_ply
+from cgisnet.io.manifest import Manifest
 from cgisnet.retrieval.database import PlaceDatabase
 from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.retrieval.extract import database_records

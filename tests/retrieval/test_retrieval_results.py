@@ -8,8 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from cgisnet.io.artifacts import EVAL_FORMAT, GroundTruth, Keyframe
+from cgisnet.io.artifacts import EVAL_FORMAT, GroundTruth
 from cgisnet.io.errors import FormatError, InputError
+from cgisnet.io.manifest import Keyframe
 from cgisnet.retrieval.evaluate import ProtocolConfig, evaluate_descriptors
 from cgisnet.retrieval.results import (
     VOLATILE_KEYS,

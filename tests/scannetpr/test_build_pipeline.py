@@ -7,7 +7,7 @@ import dataclasses
 
 import pytest
 
-from cgisnet.io.artifacts import Manifest
+from cgisnet.io.manifest import Manifest
 from cgisnet.scannetpr import BuildConfig, BuildError, run_build
 from cgisnet.scannetpr.cli import format_summary
 

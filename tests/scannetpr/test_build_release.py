@@ -9,8 +9,8 @@ import numpy as np
 import plyfile
 import pytest
 
-from cgisnet.io.artifacts import Manifest
 from cgisnet.io.cloud import read_cloud_ply
+from cgisnet.io.manifest import Manifest
 from cgisnet.scannetpr import BuildConfig, run_build
 from cgisnet.scannetpr.release import ReleaseError
 

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from cgisnet.io.artifacts import Manifest
+from cgisnet.io.manifest import Manifest
 from cgisnet.scannetpr import BuildConfig, run_build
 
 

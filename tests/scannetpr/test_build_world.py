@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from cgisnet.io.artifacts import Manifest
+from cgisnet.io.manifest import Manifest
 from cgisnet.scannetpr import BuildConfig, run_build
 
 

@@ -10,7 +10,10 @@ import numpy as np
 import pytest
 import torch
 
+from cgisnet.data.batch import Collate
+from cgisnet.data.clouds import variant_key
 from cgisnet.data.inputs import InputConfig
+from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.errors import ConfigError
 from cgisnet.models import KPFCNN, preset
 from cgisnet.models.checkpoint import config_dict, load_checkpoint, save_checkpoint
@@ -47,7 +50,11 @@ TINY = replace(
     loop=LoopConfig(epochs=1),
 )
 CACHED = replace(TINY, cache=CacheConfig(chunk_keyframes=16, dtype="float32"),
-                 loop=LoopConfig(epochs=2))  # fmt: skip
+                 loop=LoopConfig(epochs=2), train_variation=False)  # fmt: skip
+"""Every load the evaluation input: the cached and the uncached run see the same inputs."""
+VARIED = replace(CACHED, train_variation=True,
+                 cache=CacheConfig(chunk_keyframes=16, dtype="float32", variants=2))  # fmt: skip
+"""Each load one of two cached draws (fresh subset and grid rotation)."""
 
 
 def with_epochs(cfg, epochs):
@@ -124,7 +131,7 @@ def test_cached_equals_uncached(build, stage1, tmp_path):
     data = open_place_data(build, TINY)
     net, pipeline = build_network(TINY, stage1, data)
     keys = data.cache_keys
-    items = [(k, data.paths[k]) for k in keys]
+    items = [(k, data.paths[k], None) for k in keys]
     keyframes = [kf for kf in data.manifest.keyframes if kf.id in set(keys)]
     keyframes.sort(key=lambda kf: keys.index(kf.id))
     uncached = PlaceDescriber(net, pipeline, "tiny", 4)
@@ -155,10 +162,39 @@ def test_cached_equals_uncached(build, stage1, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.slow
+def test_cached_training_draws_equal_the_encoder_on_the_same_draw(build, stage1, tmp_path):
+    """The cache's training variants are the encoder's taps of exactly those draws (a fresh point
+    subset and grid rotation each), and two draws of one keyframe really differ."""
+    data = open_place_data(build, TINY)
+    net, pipeline = build_network(TINY, stage1, data)
+    keys = data.sampler.keys[:4]
+    items = [(k, data.paths[k], d) for d in (0, 1) for k in keys]
+    folder = build_feature_cache(
+        tmp_path, net, pipeline, items, TINY.head.levels, data.manifest.dataset_id, "float32",
+        16, 4, progress=False,
+    )  # fmt: skip
+    cached = CachedHead(net, FeatureCache(folder, net.kpconv_cfg.num_levels), "tiny")
+    collate = Collate(net.kpconv_cfg.pyramid(random_grid_rotation=True))
+    for d in (0, 1):
+        names = [variant_key(k, d) for k in keys]
+        got = cached.describe([None] * len(keys), names)
+        inputs = [pipeline.place_input(read_cloud_ply(data.paths[k]), k, d) for k in keys]
+        with torch.no_grad():
+            want = net.eval()(collate(inputs)).numpy()
+        np.testing.assert_allclose(got, want, atol=2e-5)
+    zero = cached.describe([None] * len(keys), [variant_key(k, 0) for k in keys])
+    one = cached.describe([None] * len(keys), [variant_key(k, 1) for k in keys])
+    assert np.abs(zero - one).max() > 1e-4  # the draws differ (far beyond float noise) ...
+    taps0, _ = cached.cache.taps([variant_key(k, 0) for k in keys])
+    taps1, _ = cached.cache.taps([variant_key(k, 1) for k in keys])
+    assert taps0[2].shape != taps1[2].shape or not torch.equal(taps0[2], taps1[2])  # ... inputs too
+
+
 def test_cache_fingerprint_and_chunk_resume(build, stage1, tmp_path):
     data = open_place_data(build, TINY)
     net, pipeline = build_network(TINY, stage1, data)
-    items = [(k, data.paths[k]) for k in data.cache_keys]
+    items = [(k, data.paths[k], None) for k in data.cache_keys]
     dataset_id = data.manifest.dataset_id
 
     def fill(net, pipeline, items, dataset_id=dataset_id):
@@ -192,11 +228,12 @@ def test_cache_fingerprint_and_chunk_resume(build, stage1, tmp_path):
 
 
 @pytest.mark.slow
-def test_exact_resume_and_standalone_checkpoint(build, stage1, cached_run, tmp_path):
-    full, full_dir = cached_run
-    train_place(build, tmp_path / "part", with_epochs(CACHED, 1), stage1, device="cpu",
+def test_exact_resume_and_standalone_checkpoint(build, stage1, tmp_path):
+    full_dir = tmp_path / "full"
+    full = train_place(build, full_dir, VARIED, stage1, device="cpu", progress=False)
+    train_place(build, tmp_path / "part", with_epochs(VARIED, 1), stage1, device="cpu",
                 progress=False)  # fmt: skip
-    resumed = train_place(build, tmp_path / "part", CACHED, stage1, device="cpu", progress=False)
+    resumed = train_place(build, tmp_path / "part", VARIED, stage1, device="cpu", progress=False)
     a = load_checkpoint(full_dir / "last.pt")
     b = load_checkpoint(tmp_path / "part" / "last.pt")
     for k in a["head"]:
@@ -207,7 +244,7 @@ def test_exact_resume_and_standalone_checkpoint(build, stage1, cached_run, tmp_p
         r["loss"] for r in metrics(tmp_path / "part")[1:]
     ]
     assert [r["epoch"] for r in metrics(tmp_path / "part")] == [0, 1, 2]
-    other = replace(CACHED, optimiser=replace(CACHED.optimiser, lr=0.5))
+    other = replace(VARIED, optimiser=replace(VARIED.optimiser, lr=0.5))
     with pytest.raises(ConfigError, match=r"optimiser\.lr"):
         train_place(build, tmp_path / "part", other, stage1, device="cpu", progress=False)
     # best.pt rebuilds the network alone (no stage-1 file needed)

@@ -16,9 +16,9 @@ import torch
 from cgisnet.data.batch import collate_clouds
 from cgisnet.data.clouds import SegmentationClouds
 from cgisnet.data.inputs import InputPipeline
-from cgisnet.io.artifacts import Manifest
 from cgisnet.io.config import config_to_dict
 from cgisnet.io.errors import ConfigError
+from cgisnet.io.manifest import Manifest
 from cgisnet.models.checkpoint import load_checkpoint, load_kpfcnn
 from cgisnet.train.batches import epoch_batches
 from cgisnet.train.segmentation import PRESETS, train_segmentation
@@ -133,7 +133,7 @@ def test_run_writes_checkpoints_plots_and_a_rebuildable_network(build, full_run)
     assert summary["max_in_points"] == 400 and summary["epochs"] == EPOCHS
     manifest = Manifest.read(build)
     pipeline = InputPipeline(CFG.input, net.first_subsampling_dl_m, manifest.grid_m)
-    sample = SegmentationClouds(manifest, "val", pipeline)[0]
+    sample = SegmentationClouds(manifest, manifest.split_keyframes("val"), pipeline)[0]
     with torch.no_grad():
         logits = model(collate_clouds([sample], net.pyramid()))
     assert logits.shape == (len(sample.xyz), 20) and torch.isfinite(logits).all()

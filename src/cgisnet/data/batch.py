@@ -127,12 +127,16 @@ def _as_tensors(arrays: list[np.ndarray]) -> tuple[torch.Tensor, ...]:
 
 
 def collate_clouds(
-    items: Sequence[Any], cfg: PyramidConfig, rng: np.random.Generator | None = None
+    items: Sequence[Any],
+    cfg: PyramidConfig,
+    rngs: Sequence[np.random.Generator | None] | None = None,
 ) -> KPConvBatch:
     """Build a `KPConvBatch` from clouds given as `(xyz (N,3), features (N,F)[, labels (N,)])`.
 
     Items may also be objects with `xyz` (or `points`), `features` and optional `labels`.
-    All items must agree on having labels. `rng` drives the random grid rotation (if enabled).
+    All items must agree on having labels. With `cfg.random_grid_rotation`, `rngs[i]` draws the
+    pooling-grid rotations of item i alone (None: that item is not rotated), so a cloud's pyramid
+    never depends on its batch-mates.
     """
     if len(items) == 0:
         raise ValueError("cannot collate an empty batch")
@@ -143,9 +147,13 @@ def collate_clouds(
     if len({f.shape[1] for _, f, _ in unpacked}) != 1:
         raise ValueError(f"feature widths differ: {[f.shape[1] for _, f, _ in unpacked]}")
 
+    if cfg.random_grid_rotation and (rngs is None or len(rngs) != len(items)):
+        raise ValueError("random_grid_rotation needs one rng (or None) per batch item")
+    plain = replace(cfg, random_grid_rotation=False)
     per_cloud = []
-    for xyz, _, _ in unpacked:
-        levels = cloud_pyramid(xyz, cfg, rng)
+    for i, (xyz, _, _) in enumerate(unpacked):
+        rng = rngs[i] if cfg.random_grid_rotation else None
+        levels = cloud_pyramid(xyz, cfg if rng is not None else plain, rng)
         per_cloud.append((levels, *cloud_neighborhoods(levels, cfg)))
 
     num_levels = cfg.num_levels
@@ -177,15 +185,15 @@ def collate_clouds(
 
 class Collate:
     """Picklable `collate_fn` (the pyramid is computed in the DataLoader workers): `collate_clouds`
-    with the pooling-grid rotations drawn from the samples' own seeds (their `seed` field), so a
-    batch depends only on what it holds, whichever worker builds it. Without
+    with each cloud's pooling-grid rotations drawn from its own `seed` (None: not rotated), so a
+    cloud's input depends only on itself, whichever batch and worker it is in. Without
     `random_grid_rotation` it is deterministic and the seeds are not read."""
 
     def __init__(self, cfg: PyramidConfig) -> None:
         self.cfg = cfg
 
     def __call__(self, items: Sequence[Any]) -> KPConvBatch:
-        rng = None
+        rngs = None
         if self.cfg.random_grid_rotation:
-            rng = np.random.default_rng([int(s.seed) for s in items])
-        return collate_clouds(items, self.cfg, rng)
+            rngs = [None if s.seed is None else np.random.default_rng(int(s.seed)) for s in items]
+        return collate_clouds(items, self.cfg, rngs)

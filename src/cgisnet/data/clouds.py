@@ -1,8 +1,8 @@
 """Keyframe clouds of one split as torch Datasets: the stage-1 training samples and the stage-2
 network inputs, both made by the one input pipeline (`data.inputs`) in DataLoader workers.
 
-- `SegmentationClouds` (stage 1): item i = the i-th keyframe's `Sample` with features, labels and
-  a random point cap. Randomness is a pure function of (seed, epoch, index): `set_epoch` before
+- `SegmentationClouds` (stage 1): item i = the i-th cloud's `Sample` (a keyframe's or another
+  stored candidate frame's) with features, labels and a random point cap. Randomness is a pure function of (seed, epoch, index): `set_epoch` before
   iterating (as a DistributedSampler), so a resumed run and any number of workers draw exactly the
   same samples; each sample carries the seed of its pooling-grid rotation for `batch.Collate`.
 - `PlaceInputs` (stage 2): item i = the deterministic network input of the i-th key.
@@ -18,26 +18,36 @@ import numpy as np
 import torch
 
 from cgisnet.data.inputs import InputPipeline, Sample, regrid, sample_of
-from cgisnet.io.artifacts import Keyframe, Manifest
+from cgisnet.io.artifacts import SegmentationCloud
 from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.errors import MissingInputError
+from cgisnet.io.manifest import Keyframe, Manifest
 
 
-def read_keyframe_cloud(manifest: Manifest, keyframe: Keyframe):
-    """The stored cloud of a keyframe; a missing file names the keyframe."""
-    path = manifest.cloud_path(keyframe)
+def read_keyframe_cloud(manifest: Manifest, entry: Keyframe | SegmentationCloud):
+    """The stored cloud of a keyframe (or another stored frame); a missing file names it."""
+    path = manifest.cloud_path(entry)
     if not path.is_file():
-        raise MissingInputError(f"cloud of keyframe {keyframe.id} missing: {path}")
+        raise MissingInputError(f"cloud of keyframe {entry.id} missing: {path}")
     return read_cloud_ply(path)
 
 
-class SegmentationClouds(torch.utils.data.Dataset):
-    """The keyframes of one split (manifest order) as stage-1 samples."""
+def stage1_clouds(manifest: Manifest, split: str, frames: bool) -> list:
+    """What stage 1 reads of a split: every stored candidate frame (`frames`, when the build
+    stored them) or the keyframes only."""
+    stored = manifest.segmentation_clouds(split) if frames else None
+    return stored if stored is not None else manifest.split_keyframes(split)
 
-    def __init__(self, manifest: Manifest, split: str, pipeline: InputPipeline) -> None:
+
+class SegmentationClouds(torch.utils.data.Dataset):
+    """Stored clouds (keyframes or `SegmentationCloud`s, in the given order) as stage-1 samples."""
+
+    def __init__(
+        self, manifest: Manifest, keyframes: Sequence[Keyframe | SegmentationCloud],
+        pipeline: InputPipeline,
+    ) -> None:  # fmt: skip
         self.manifest = manifest
-        self.split = split
-        self.keyframes = manifest.split_keyframes(split)
+        self.keyframes = list(keyframes)
         self.pipeline = pipeline
         self.epoch = 0
 
@@ -100,15 +110,29 @@ def sizes_after_regrid(clouds: SegmentationClouds, num_workers: int = 0) -> np.n
     return np.fromiter((int(n) for n in loader), np.int64, count=len(clouds))
 
 
-class PlaceInputs(torch.utils.data.Dataset):
-    """The stage-2 network input (`InputPipeline.place_input`) of each (key, cloud path)."""
+def variant_key(key: str, draw: int | None) -> str:
+    """The name of draw `draw` of a keyframe's training input (the keyframe's own key for the
+    deterministic evaluation input)."""
+    return key if draw is None else f"{key}@{int(draw)}"
 
-    def __init__(self, items: Sequence[tuple[str, Path]], pipeline: InputPipeline) -> None:
+
+class PlaceInputs(torch.utils.data.Dataset):
+    """The stage-2 network input (`InputPipeline.place_input`) of each (key, cloud path, draw):
+    draw None = the deterministic evaluation input, an int = that training draw."""
+
+    def __init__(
+        self, items: Sequence[tuple[str, Path, int | None]], pipeline: InputPipeline
+    ) -> None:
         self.items, self.pipeline = list(items), pipeline
 
     def __len__(self) -> int:
         return len(self.items)
 
+    @property
+    def keys(self) -> list[str]:
+        """The name of each item's input (`variant_key`)."""
+        return [variant_key(key, draw) for key, _, draw in self.items]
+
     def __getitem__(self, i: int) -> Sample:
-        key, path = self.items[i]
-        return self.pipeline.place_input(read_cloud_ply(path), key)
+        key, path, draw = self.items[i]
+        return self.pipeline.place_input(read_cloud_ply(path), key, draw)

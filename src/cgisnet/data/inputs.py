@@ -8,7 +8,9 @@ One `InputConfig` (point cap, colour, seed) and small composable transforms of a
   (barycentre, mean colour / features, majority label);
 - `cap_points`: a uniform subset of `max_points` points without replacement, drawn from the rng it
   is given: `keyed_rng(key, seed)` makes it a fixed function of the keyframe (evaluation),
-  `np.random.default_rng([seed, epoch, index])` a fresh draw per load (training);
+  `draw_rng(key, seed, draw)` one of many draws of it (stage-2 training: a fresh subset and a fresh
+  pooling-grid orientation at every load, as the official loader, SPEC A.7, C.4), and
+  `np.random.default_rng([seed, epoch, index])` the stage-1 draw of an epoch;
 - `with_features`: the input features of SPEC A.6, [1] or [1, r, g, b] with colours in [0, 1].
 
 `InputPipeline` binds the config to the grids of a network and a build. The order of the steps is
@@ -63,8 +65,9 @@ class Sample:
     """(N, F) float32 network input features (after `with_features`)."""
     labels: np.ndarray | None = None
     """(N,) int64 training targets 0…19, -1 = ignored (stage 1), or None."""
-    seed: int = 0
-    """Seed of the batch-level randomness (the pooling-grid rotation), drawn per sample."""
+    seed: int | None = None
+    """Seed of this cloud's random pooling-grid rotation (`batch.Collate`); None = no rotation
+    (the deterministic evaluation input)."""
 
     def take(self, keep: np.ndarray) -> Sample:
         """The sample restricted to the rows `keep`."""
@@ -140,6 +143,11 @@ def keyed_rng(key: str, seed: int) -> np.random.Generator:
     return np.random.default_rng(key_seed(key, seed))
 
 
+def draw_rng(key: str, seed: int, draw: int) -> np.random.Generator:
+    """The generator of draw number `draw` of a cloud's training input."""
+    return np.random.default_rng([key_seed(key, seed), int(draw)])
+
+
 def content_key(xyz: np.ndarray) -> str:
     """A key for a cloud that has none: a hash of its (canonically ordered) coordinates."""
     return hashlib.blake2b(np.ascontiguousarray(xyz).tobytes(), digest_size=16).hexdigest()
@@ -160,17 +168,27 @@ class InputPipeline:
         """Whether the network's grid is coarser than the stored one (finer: clouds as stored)."""
         return self.grid_m > self.source_grid_m * (1.0 + _GRID_TOLERANCE)
 
-    def place_input(self, cloud: Cloud, key: str | None = None) -> Sample:
-        """Stage-2 input, deterministic: canonical order, re-grid, cap drawn from (seed, key) (from
-        the content when there is no key), features."""
+    def place_input(self, cloud: Cloud, key: str | None = None, draw: int | None = None) -> Sample:
+        """Stage-2 input: canonical order, re-grid, point cap, features.
+
+        `draw=None` (evaluation): deterministic — the cap is drawn from (seed, key) (from the
+        content when there is no key) and the pooling grid is not rotated. `draw=d` (training):
+        the d-th of many draws — its own point subset and its own grid rotation (the sample's
+        `seed`), so every load of a keyframe differs while draw d is always the same input."""
         sample = canonicalise(sample_of(cloud, name=key or ""))
         if self.regrids:
             sample = regrid(sample, self.grid_m)
+        name = content_key(sample.xyz) if key is None else key
+        rng = (
+            keyed_rng(name, self.config.seed)
+            if draw is None
+            else draw_rng(name, self.config.seed, draw)
+        )
         cap = self.config.max_points
         if cap is not None and len(sample.xyz) > cap:
-            rng = keyed_rng(content_key(sample.xyz) if key is None else key, self.config.seed)
             sample = cap_points(sample, cap, rng)
-        return with_features(sample, self.config.in_features_dim)
+        sample = with_features(sample, self.config.in_features_dim)
+        return sample if draw is None else replace(sample, seed=int(rng.integers(2**62)))
 
     def segmentation_input(self, cloud: Cloud, rng: np.random.Generator, name: str = "") -> Sample:
         """Stage-1 input: features and labels, re-grid, a random cap drawn from `rng`, then the

@@ -5,8 +5,10 @@ A build folder (written by `cgisnet build`, read by every later step):
     config.json                    the BuildConfig it was made with (+ its hash)
     scans/<scan>/keyframes.json    per-scan record: candidates, keyframes, reasons (the done-marker)
     clouds/<scan>/<frame:06d>.ply  keyframe clouds (camera frame, zero-meaned; `io.cloud`)
+    clouds/<scan>/frames/<frame>.ply  the other usable candidate frames (train / val scans)
     tuples/<split>.json            training pairs: positives < 2 m, negatives > 4 m, per scan
     eval/<split>.json              evaluation ground truth: database ids, queries, true matches
+    segmentation/<split>.json      stage 1's clouds of a split: every usable candidate frame
     manifest.json                  every keyframe of every split; written last (= build complete)
 
 A run folder (written by `cgisnet train-segmentation` and `cgisnet train-place` alike):
@@ -69,6 +71,15 @@ class BuildLayout:
     @staticmethod
     def cloud_rel(scan: str, frame: int) -> str:
         return f"clouds/{scan}/{int(frame):06d}.ply"
+
+    @staticmethod
+    def frame_cloud_rel(scan: str, frame: int) -> str:
+        """The cloud of a candidate frame that is not a keyframe (stage 1's extra inputs)."""
+        return f"clouds/{scan}/frames/{int(frame):06d}.ply"
+
+    @staticmethod
+    def segmentation_rel(split: str) -> str:
+        return f"segmentation/{split}.json"
 
     @staticmethod
     def tuples_rel(split: str) -> str:

@@ -15,9 +15,9 @@ from collections.abc import Sequence
 import numpy as np
 from tqdm import tqdm
 
-from cgisnet.io.artifacts import Keyframe, Manifest
 from cgisnet.io.cloud import Cloud, read_cloud_ply
 from cgisnet.io.errors import FormatError, MissingInputError
+from cgisnet.io.manifest import Keyframe, Manifest
 from cgisnet.retrieval.describer import Describer, check_descriptors, needs_clouds
 
 

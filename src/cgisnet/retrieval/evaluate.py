@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.io.artifacts import GroundTruth, Keyframe, Manifest
+from cgisnet.io.artifacts import GroundTruth
 from cgisnet.io.errors import InputError
+from cgisnet.io.manifest import Keyframe, Manifest
 from cgisnet.retrieval.database import PlaceDatabase
 from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.retrieval.describer import Describer

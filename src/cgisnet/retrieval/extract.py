@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.io.artifacts import Keyframe, Manifest
 from cgisnet.io.atomic import atomic_open
 from cgisnet.io.errors import FormatError, MissingInputError
+from cgisnet.io.manifest import Keyframe, Manifest
 from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.retrieval.describer import Describer
 

@@ -37,27 +37,39 @@ def scan_inputs(scan_dir: Path, label_map_path: Path | None) -> list[Path]:
     return [scan_dir] + ([label_map_path] if label_map_path is not None else [])
 
 
-def is_up_to_date(record: dict | None, out: Path, config_hash: str, fingerprint: str) -> bool:
-    """A record is current if it was made with this config from these inputs and its clouds exist."""
+def is_up_to_date(
+    record: dict | None, out: Path, config_hash: str, fingerprint: str, frames: bool = False
+) -> bool:
+    """A record is current if it was made with this config from these inputs (and with or without
+    the frame clouds, as asked now) and its clouds exist."""
     if not record or record.get("format") != RECORD_FORMAT:
         return False
     if record.get("config_hash") != config_hash or record.get("inputs") != fingerprint:
         return False
+    if bool(record.get("frames_written", False)) != frames:
+        return False
     layout = BuildLayout(out)
-    return all(layout.resolve(kf["cloud"]).is_file() for kf in record.get("keyframes", []))
+    listed = [*record.get("keyframes", []), *record.get("frames", [])]
+    return all(layout.resolve(entry["cloud"]).is_file() for entry in listed)
 
 
 def build_scan(
-    scan_dir: Path, out: Path, cfg: BuildConfig, label_map_path: Path | None, force: bool = False
+    scan_dir: Path,
+    out: Path,
+    cfg: BuildConfig,
+    label_map_path: Path | None,
+    force: bool = False,
+    frames: bool = False,
 ) -> dict:
-    """Build (or find up to date) one scan's keyframes; returns its record plus `"built": bool`."""
+    """Build (or find up to date) one scan's keyframes (and, with `frames`, the clouds of its
+    other usable candidate frames); returns its record plus `"built": bool`."""
     scan_dir, layout = Path(scan_dir), BuildLayout(Path(out))
     scan_id = scan_dir.name
     config_hash = stable_hash(cfg.crop_dict())
     fingerprint = tree_fingerprint(scan_inputs(scan_dir, label_map_path))
     marker = layout.scan_record(scan_id)
     existing = read_json_or_none(marker)
-    if not force and is_up_to_date(existing, layout.root, config_hash, fingerprint):
+    if not force and is_up_to_date(existing, layout.root, config_hash, fingerprint, frames):
         return {**existing, "built": False}
     record = {
         "format": RECORD_FORMAT,
@@ -67,18 +79,21 @@ def build_scan(
         "inputs": fingerprint,
         "recipe": cfg.crop,
         "frame_step": cfg.frame_step,
+        "frames_written": frames,
     }
     partial, final = layout.partial_clouds_dir(scan_id), layout.clouds_dir(scan_id)
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
     try:
-        record.update(_build_into(scan_dir, partial, cfg, label_map_path))
+        record.update(_build_into(scan_dir, partial, cfg, label_map_path, frames))
         record["status"] = "ok"
     except INPUT_ERRORS as exc:  # a scan that cannot be read is reported, never fatal for the build
         if isinstance(exc, OutputError):  # the machine's problem, not the scan's: stop
             raise
         log.warning("scan %s failed: %s", scan_id, exc)
-        record.update(status="failed", error=f"{type(exc).__name__}: {exc}", keyframes=[])
+        record.update(
+            status="failed", error=f"{type(exc).__name__}: {exc}", keyframes=[], frames=[]
+        )
         record.setdefault("candidates", [])
         shutil.rmtree(partial, ignore_errors=True)
         partial.mkdir(parents=True)
@@ -88,11 +103,14 @@ def build_scan(
     return {**record, "built": True}
 
 
-def _build_into(scan_dir: Path, cloud_dir: Path, cfg: BuildConfig, label_map_path) -> dict:
+def _build_into(
+    scan_dir: Path, cloud_dir: Path, cfg: BuildConfig, label_map_path, write_frames: bool
+) -> dict:
     frames = ScanFrames.open(scan_dir, cfg, label_map_path)
     selector = KeyframeSelector(cfg)
     decisions: list[Decision] = []
     keyframes: list[dict] = []
+    others: list[dict] = []
     for frame in candidate_frames(list(frames.poses), cfg.frame_step):
         cut = frames.cut(frame)
         if cut.cloud is None:
@@ -101,8 +119,10 @@ def _build_into(scan_dir: Path, cloud_dir: Path, cfg: BuildConfig, label_map_pat
         decision = selector.consider(frame, cut.pose, cut.cloud.centroid_world)
         decisions.append(decision)
         if decision.keyframe:
-            keyframes.append(_write_keyframe(cloud_dir, scan_dir.name, cut, cfg))
+            keyframes.append(_write_cloud(cloud_dir, scan_dir.name, cut, cfg, keyframe=True))
             keyframes[-1]["index"] = len(keyframes) - 1
+        elif write_frames:
+            others.append(_write_cloud(cloud_dir, scan_dir.name, cut, cfg, keyframe=False))
     skipped: dict[str, int] = {}
     for d in decisions:
         if not d.keyframe:
@@ -115,19 +135,24 @@ def _build_into(scan_dir: Path, cloud_dir: Path, cfg: BuildConfig, label_map_pat
         "num_reconstruction_points": len(frames.xyz),
         "candidates": [d.to_json() for d in decisions],
         "keyframes": keyframes,
+        "frames": others,
         "skipped": skipped,
     }
 
 
-def _write_keyframe(cloud_dir: Path, scan_id: str, cut: FrameOutcome, cfg: BuildConfig) -> dict:
-    rel = BuildLayout.cloud_rel(scan_id, cut.frame)
+def _write_cloud(
+    cloud_dir: Path, scan_id: str, cut: FrameOutcome, cfg: BuildConfig, keyframe: bool
+) -> dict:
+    """Write a frame's cloud into the scan's (partial) cloud folder; its record entry."""
+    rel = (BuildLayout.cloud_rel if keyframe else BuildLayout.frame_cloud_rel)(scan_id, cut.frame)
     crop, cloud = cut.cloud, stored_cloud(cut.cloud)
+    target = cloud_dir / Path(rel).relative_to(f"clouds/{scan_id}")
     try:
-        write_cloud_ply(
-            cloud_dir / Path(rel).name, cloud.xyz, cloud.rgb, cloud.label, cloud.centroid_camera
-        )
+        write_cloud_ply(target, cloud.xyz, cloud.rgb, cloud.label, cloud.centroid_camera)
     except OSError as exc:
-        raise OutputError(f"cannot write {cloud_dir / Path(rel).name}: {exc}") from exc
+        raise OutputError(f"cannot write {target}: {exc}") from exc
+    if not keyframe:
+        return {"frame": cut.frame, "cloud": rel, "num_points": len(crop.points_camera)}
     return {
         "frame": cut.frame,
         "cloud": rel,

@@ -7,6 +7,8 @@ from dataclasses import dataclass, fields
 from typing import Any, Literal
 
 CROP_RECIPES = ("official", "visible")
+SEGMENTATION_SPLITS = ("train", "val")
+"""Splits whose scans also store every usable candidate frame (`segmentation_frames`)."""
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,10 @@ class BuildConfig:
     """Grid-subsampling cell size (metres): barycentre, mean colour, majority label per cell."""
     min_points: int = 1
     """A candidate whose final cloud has fewer points is skipped as `empty_crop`."""
+    segmentation_frames: bool = True
+    """Also store the cloud of every usable candidate frame of the train and val scans (not only
+    the keyframes): stage 1 trains on them, as the official stage 1 trains on every 15th frame
+    (SPEC B.2, E.6). Places (tuples, evaluation) are the keyframes either way."""
     depth_max_m: float | None = None
     """Depth beyond this (metres) is ignored when building the official AABB. None = no limit
     (Open3D's default truncation of 1000 m, i.e. effectively none, as the official code)."""

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.io.artifacts import MANIFEST_FORMAT, read_scan_record
+from cgisnet.io.artifacts import MANIFEST_FORMAT, SEGMENTATION_FORMAT, read_scan_record
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import json_bytes, write_if_changed
 from cgisnet.io.layout import BuildLayout, keyframe_id
-from cgisnet.scannetpr.config import BuildConfig
+from cgisnet.scannetpr.config import SEGMENTATION_SPLITS, BuildConfig
 from cgisnet.scannetpr.ground_truth import ground_truth_document
 from cgisnet.scannetpr.tuples import ScanKeyframes, tuples_document
 
@@ -52,6 +52,22 @@ def summarise(splits: dict[str, list[str]], records: dict[str, dict], evals: dic
     return {"splits": per_split, "frames_skipped": skipped, "scans_failed": failed}
 
 
+def _segmentation_documents(splits: dict[str, list[str]], records: dict[str, dict]) -> dict:
+    """`segmentation/<split>.json` of the train and val splits: every stored candidate cloud
+    (keyframes and the other usable frames), scan by scan in frame order."""
+    docs = {}
+    for split in SEGMENTATION_SPLITS:
+        clouds = []
+        for s in splits.get(split, []):
+            entries = [*records[s].get("keyframes", []), *records[s].get("frames", [])]
+            for e in sorted(entries, key=lambda e: int(e["frame"])):
+                clouds.append({"id": keyframe_id(s, e["frame"]), "scan": s, "frame": e["frame"],
+                               "cloud": e["cloud"], "num_points": e["num_points"]})  # fmt: skip
+        if clouds:
+            docs[split] = {"format": SEGMENTATION_FORMAT, "split": split, "clouds": clouds}
+    return docs
+
+
 def finish_build(
     out: Path,
     cfg: BuildConfig,
@@ -71,6 +87,10 @@ def finish_build(
     written: list[str] = []
     evals: dict[str, dict] = {}
     keyframes = []
+    segmentation = _segmentation_documents(splits, records) if cfg.segmentation_frames else {}
+    for split, doc in segmentation.items():
+        if write_if_changed(layout.resolve(layout.segmentation_rel(split)), json_bytes(doc, True)):
+            written.append(layout.segmentation_rel(split))
     for split, scans in splits.items():
         members = [scan_keyframes(records[s]) for s in scans]
         tup = tuples_document(split, members, cfg.positive_m, cfg.negative_m)
@@ -122,6 +142,7 @@ def finish_build(
         },
         "tuples": {split: layout.tuples_rel(split) for split in splits},
         "eval": {split: layout.eval_rel(split) for split in splits},
+        "segmentation": {split: layout.segmentation_rel(split) for split in segmentation},
         "keyframes": keyframes,
         "summary": summarise(splits, records, evals),
     }

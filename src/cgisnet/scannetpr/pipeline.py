@@ -16,7 +16,7 @@ from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import json_bytes, read_json_or_none, write_if_changed
 from cgisnet.io.layout import BuildLayout
 from cgisnet.scannetpr.clouds import build_scan, is_up_to_date, scan_inputs
-from cgisnet.scannetpr.config import BuildConfig
+from cgisnet.scannetpr.config import SEGMENTATION_SPLITS, BuildConfig
 from cgisnet.scannetpr.fingerprint import tree_fingerprint
 from cgisnet.scannetpr.manifest import finish_build
 
@@ -137,10 +137,12 @@ def check_config(out: Path, cfg: BuildConfig, overwrite: bool) -> None:
     write_if_changed(path, json_bytes(doc))
 
 
-def _record_is_current(out: Path, scan_dir: Path, cfg: BuildConfig, tsv: Path | None) -> bool:
+def _record_is_current(
+    out: Path, scan_dir: Path, cfg: BuildConfig, tsv: Path | None, frames: bool
+) -> bool:
     fingerprint = tree_fingerprint(scan_inputs(scan_dir, tsv))
     record = read_json_or_none(BuildLayout(out).scan_record(scan_dir.name))
-    return is_up_to_date(record, out, stable_hash(cfg.crop_dict()), fingerprint)
+    return is_up_to_date(record, out, stable_hash(cfg.crop_dict()), fingerprint, frames)
 
 
 def run_build(
@@ -168,7 +170,11 @@ def run_build(
         raise BuildError(f"no scans selected under {scans_root} (splits {selected_splits})")
     out.mkdir(parents=True, exist_ok=True)
     check_config(out, cfg, overwrite)
-    if any((dirs[s] / "input_pcd_0mean").is_dir() for s in selected):
+    release = any((dirs[s] / "input_pcd_0mean").is_dir() for s in selected)
+    frames_for = set()
+    if cfg.segmentation_frames and not release:  # a release holds its keyframes' clouds only
+        frames_for = {s for split in SEGMENTATION_SPLITS for s in splits.get(split, [])}
+    if release:
         from cgisnet.scannetpr.release import import_release_scans
 
         mine = shard_of(selected, shard)
@@ -180,12 +186,15 @@ def run_build(
         source = {"scans": scans_root.as_posix(), "format": "scannetpr-release"}
     else:
         report = _run_scans(
-            dirs, shard_of(selected, shard), out, cfg, tsv, workers, overwrite, progress
-        )
+            dirs, shard_of(selected, shard), out, cfg, tsv, workers, overwrite, progress,
+            frames_for,
+        )  # fmt: skip
         source = {"scans": scans_root.as_posix(), "format": "scannet"}
     mine = set(report.built) | set(report.up_to_date)
     report.pending = [
-        s for s in selected if s not in mine and not _record_is_current(out, dirs[s], cfg, tsv)
+        s
+        for s in selected
+        if s not in mine and not _record_is_current(out, dirs[s], cfg, tsv, s in frames_for)
     ]
     if report.pending:
         log.info(
@@ -198,7 +207,7 @@ def run_build(
     return report
 
 
-def _run_scans(dirs, mine, out, cfg, tsv, workers, overwrite, progress) -> BuildReport:
+def _run_scans(dirs, mine, out, cfg, tsv, workers, overwrite, progress, frames_for) -> BuildReport:
     report = BuildReport(complete=False)
     bar = tqdm(total=len(mine), desc="build scans", unit="scan", disable=not progress)
 
@@ -209,12 +218,15 @@ def _run_scans(dirs, mine, out, cfg, tsv, workers, overwrite, progress) -> Build
 
     if workers <= 1 or len(mine) <= 1:
         for s in mine:
-            done(s, build_scan(dirs[s], out, cfg, tsv, force=overwrite))
+            done(s, build_scan(dirs[s], out, cfg, tsv, overwrite, s in frames_for))
     else:
         # spawn: workers start clean (no inherited threads or locks from the parent)
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = {pool.submit(build_scan, dirs[s], out, cfg, tsv, overwrite): s for s in mine}
+            futures = {
+                pool.submit(build_scan, dirs[s], out, cfg, tsv, overwrite, s in frames_for): s
+                for s in mine
+            }
             for fut in as_completed(futures):
                 done(futures[fut], fut.result())
     bar.close()

@@ -41,10 +41,11 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from cgisnet.data.batch import Collate
-from cgisnet.data.clouds import PlaceInputs
+from cgisnet.data.clouds import PlaceInputs, variant_key
 from cgisnet.data.inputs import InputPipeline
 from cgisnet.io.atomic import atomic_save_npy
 from cgisnet.io.errors import FormatError
+from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import read_json, write_json
 from cgisnet.models.cgisnet import CGiSNet
 from cgisnet.models.checkpoint import config_dict
@@ -61,7 +62,12 @@ demo, head after one epoch), 1.6e-7 (paper-width encoder), 4.5e-7 (tests); float
 
 
 def cache_fingerprint(
-    net: CGiSNet, pipeline: InputPipeline, levels: Sequence[int], dtype: str, dataset_id: str
+    net: CGiSNet,
+    pipeline: InputPipeline,
+    levels: Sequence[int],
+    dtype: str,
+    dataset_id: str,
+    keys: Sequence[str],
 ) -> str:
     """20 hex digits identifying what the cache holds (see the module docstring)."""
     h = hashlib.sha256()
@@ -72,6 +78,7 @@ def cache_fingerprint(
         "levels": [int(v) for v in levels],
         "dtype": dtype,
         "dataset": dataset_id,
+        "inputs": stable_hash(list(keys)),  # which keyframes, which training draws
     }
     h.update(json.dumps(meta, sort_keys=True).encode())
     for name, tensor in sorted(net.encoder.state_dict().items()):
@@ -89,7 +96,7 @@ def build_feature_cache(
     root: str | Path,
     net: CGiSNet,
     pipeline: InputPipeline,
-    items: Sequence[tuple[str, Path]],
+    items: Sequence[tuple[str, Path, int | None]],
     levels: Sequence[int],
     dataset_id: str,
     dtype: str = "float16",
@@ -100,7 +107,8 @@ def build_feature_cache(
     world_size: int = 1,
     progress: bool = True,
 ) -> Path:
-    """Compute (the missing chunks of) the cache of `items` = [(key, cloud path)]; its folder.
+    """Compute (the missing chunks of) the cache of `items` = [(key, cloud path, draw)] (draw
+    None: the evaluation input, stored under `key`; d: training draw d, under `key@d`); its folder.
 
     Under DDP every rank computes the chunks `i % world_size == rank`; call `write_cache_index`
     on one rank after a barrier. With one process the index is written here.
@@ -108,9 +116,9 @@ def build_feature_cache(
     if dtype not in CACHE_DTYPES:
         raise ValueError(f"cache dtype must be one of {CACHE_DTYPES}, got {dtype!r}")
     levels = sorted({int(v) for v in levels})
-    folder = Path(root) / cache_fingerprint(net, pipeline, levels, dtype, dataset_id)
+    keys = [variant_key(k, d) for k, _, d in items]
+    folder = Path(root) / cache_fingerprint(net, pipeline, levels, dtype, dataset_id, keys)
     folder.mkdir(parents=True, exist_ok=True)
-    keys = [k for k, _ in items]
     if len(set(keys)) != len(keys):
         raise ValueError("feature cache: duplicate keyframe keys")
     chunks = [
@@ -148,7 +156,7 @@ def _compute_chunks(
     loader = DataLoader(
         inputs,
         batch_sampler=_chunk_batches([chunks[c] for c in todo], batch_clouds),
-        collate_fn=Collate(net.kpconv_cfg.pyramid(random_grid_rotation=False)),
+        collate_fn=Collate(net.kpconv_cfg.pyramid(random_grid_rotation=True)),  # draws only
         num_workers=num_workers,
     )
     pending = {
@@ -156,6 +164,7 @@ def _compute_chunks(
         for c in todo
     }
     owner = {i: c for c in todo for i in chunks[c]}
+    names = inputs.keys
     batches = iter(_chunk_batches([chunks[c] for c in todo], batch_clouds))
     total = sum(len(chunks[c]) for c in todo)
     net.eval()
@@ -181,7 +190,7 @@ def _compute_chunks(
             entry["left"] -= len(index)
             bar.update(len(index))
             if entry["left"] == 0:
-                _write_chunk(folder, c, [inputs.items[i][0] for i in chunks[c]], levels, entry)
+                _write_chunk(folder, c, [names[i] for i in chunks[c]], levels, entry)
                 del pending[c]
 
 

@@ -59,9 +59,11 @@ class LoopConfig:
     """Also keep `epoch_XXXX.pt` every this many epochs; 0 = only last / best."""
     num_workers: int = 0
     """DataLoader worker processes preparing the inputs (pyramids, neighbours)."""
-    num_threads: int | None = None
-    """torch intra-op CPU threads during the run (None = leave torch's setting). 1 is much faster
-    on a small shared CPU: OpenMP threads spin-wait when another process holds a core."""
+    num_threads: int | None = 1
+    """torch intra-op CPU threads during the run (None = leave torch's setting). 1 by default:
+    results depend on the thread count (float sums in another order), so a fixed count makes them
+    the same on every machine, and one thread does not collapse when another process holds a core
+    (OpenMP threads spin-wait for each other; benchmarks/bench_threads.py)."""
     seed: int = 0
     """Seeds what the stage draws outside its data (weight init, batch order)."""
 

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from cgisnet.data.clouds import variant_key
 from cgisnet.io.errors import InputError
 from cgisnet.losses.deformable import deformable_regularizer
 from cgisnet.losses.place import lazy_quadruplet_loss, lazy_triplet_loss
@@ -39,6 +40,7 @@ from cgisnet.train.place_data import (
     build_network,
     open_place_data,
     step_batches,
+    step_draws,
     step_keys,
 )
 from cgisnet.train.presets_place import PlaceConfig
@@ -124,7 +126,10 @@ class PlaceTask:
         cfg, dist, net = self.cfg, self.dist, self.net
         start = time.perf_counter()
         root = Path(cfg.cache.dir) if cfg.cache.dir else self.out / "feature_cache"
-        items = [(k, self.data.paths[k]) for k in self.data.cache_keys]
+        paths, train_keys = self.data.paths, self.data.sampler.keys
+        items = [(k, paths[k], None) for k in self.data.cache_keys]  # the evaluation inputs
+        if cfg.train_variation:  # and the cached training draws of every train keyframe
+            items += [(k, paths[k], d) for d in range(cfg.cache.variants) for k in train_keys]
         levels = sorted(set(cfg.head.levels))
         folder = build_feature_cache(
             root, net, self.pipeline, items, levels, self.data.manifest.dataset_id,
@@ -134,14 +139,14 @@ class PlaceTask:
         if dist.enabled:
             barrier(dist)
             if dist.is_main:
-                keys = [k for k, _ in items]
+                keys = [variant_key(k, d) for k, _, d in items]
                 write_cache_index(folder, keys, cfg.cache.chunk_keyframes, levels, cfg.cache.dtype,
                                   net, self.pipeline)  # fmt: skip
             barrier(dist)
         self.cache = FeatureCache(folder, net.kpconv_cfg.num_levels)
         self.cache_s = time.perf_counter() - start
         log.info(
-            "encoder cache %s: %d keyframes, %.2f MB per keyframe (%s)", folder, len(self.cache),
+            "encoder cache %s: %d inputs, %.2f MB each (%s)", folder, len(self.cache),
             self.cache.disk_bytes() / max(len(self.cache), 1) / 2**20, cfg.cache.dtype,
         )  # fmt: skip
 
@@ -151,26 +156,20 @@ class PlaceTask:
     def train_epoch(self, epoch: int) -> dict[str, Any]:
         """One epoch; `self.model` receives the gradients (the head, the whole net, or DDP)."""
         cfg, net, data, dist = self.cfg, self.net, self.data, self.dist
-        tuples = data.sampler.epoch_tuples(epoch, cfg.max_tuples_per_epoch)
-        per = cfg.tuples_per_step
-        steps = [tuples[i : i + per] for i in range(0, len(tuples), per)]
-        if dist.world_size > 1:  # every rank takes the same number of steps (DDP all-reduces each)
-            steps = steps[: len(steps) // dist.world_size * dist.world_size][
-                dist.rank :: dist.world_size
-            ]
+        steps, inputs = self._epoch_steps(epoch)
         net.train()
         losses, active = [], 0
-        batches = step_batches(net, self.pipeline, data, steps, self.cache is None,
+        batches = step_batches(net, self.pipeline, data, inputs, self.cache is None,
                                cfg.loop.num_workers)  # fmt: skip
         show = self.progress and dist.is_main
         bar = tqdm(steps, desc=f"epoch {epoch}", unit="step", disable=not show, leave=False)
-        for group, batch in zip(bar, batches, strict=True):
-            keys = step_keys(data.sampler, group)  # the order of the uncached batch's clouds
-            row = {k: r for r, k in enumerate(keys)}
+        for group, step_inputs, batch in zip(bar, inputs, batches, strict=True):
+            row = {k: r for r, (k, _) in enumerate(step_inputs)}  # the batch's cloud order
             members = [[row[data.sampler.keys[i]] for i in t.members()] for t in group]
             rows = torch.tensor(members, device=self.device)
             if self.cache is not None:
-                levels, lengths = self.cache.taps(keys, self.device)
+                names = [variant_key(k, d) for k, d in step_inputs]
+                levels, lengths = self.cache.taps(names, self.device)
                 desc = self.model(levels, lengths)
             else:
                 batch = batch.to(self.device)
@@ -194,6 +193,29 @@ class PlaceTask:
         n = max(num_tuples, 1)
         return {"loss": loss_sum / n, "active_fraction": active_sum / n,
                 "tuples": int(num_tuples), "steps": int(num_steps)}  # fmt: skip
+
+    def _epoch_steps(self, epoch: int):
+        """This rank's steps of an epoch (their tuples), and per step its distinct (key, draw)
+        inputs; the draws are a pure function of (seed, epoch, global step), so every rank and a
+        resumed run draw the same."""
+        cfg, dist, sampler = self.cfg, self.dist, self.data.sampler
+        tuples = sampler.epoch_tuples(epoch, cfg.max_tuples_per_epoch)
+        per = cfg.tuples_per_step
+        numbered = list(enumerate(tuples[i : i + per] for i in range(0, len(tuples), per)))
+        if dist.world_size > 1:  # every rank takes the same number of steps (DDP all-reduces each)
+            usable = len(numbered) // dist.world_size * dist.world_size
+            numbered = numbered[:usable][dist.rank :: dist.world_size]
+        variants = cfg.cache.variants if self.cache is not None else None
+        inputs = []
+        for index, group in numbered:
+            keys = step_keys(sampler, group)
+            draws = (
+                step_draws(keys, cfg.tuples.seed, epoch, index, variants)
+                if cfg.train_variation
+                else [None] * len(keys)
+            )
+            inputs.append(list(zip(keys, draws, strict=True)))
+        return [group for _, group in numbered], inputs
 
     def validate(self, epoch: int) -> dict[str, Any]:
         """Recall@1/2/3 on the val split (rank 0 only; the others return {})."""

@@ -20,12 +20,13 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from cgisnet.data.batch import collate_clouds
+from cgisnet.data.batch import Collate
 from cgisnet.data.inputs import InputPipeline
 from cgisnet.data.tuples import PlaceTuple, TupleSampler
-from cgisnet.io.artifacts import GroundTruth, Keyframe, Manifest
+from cgisnet.io.artifacts import GroundTruth
 from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.errors import ConfigError, FormatError
+from cgisnet.io.manifest import Keyframe, Manifest
 from cgisnet.kpconv.calibration import calibrate_neighbor_limits
 from cgisnet.models.cgisnet import CGiSNet, make_encoder, make_head
 from cgisnet.models.checkpoint import load_kpfcnn
@@ -134,20 +135,23 @@ def _calibrate(kcfg, cfg: PlaceConfig, data: PlaceData, sample: int = 64) -> tup
 
 
 class _StepInputs(Dataset):
-    """The collated input of every step's distinct keyframes (built in DataLoader workers)."""
+    """The collated input of every step's distinct keyframes, each with its draw (None = the
+    evaluation input), built in DataLoader workers."""
 
-    def __init__(self, steps_keys: list[list[str]], paths, pipeline, pyramid) -> None:
-        self.steps_keys, self.paths, self.pipeline, self.pyramid = (
-            steps_keys, paths, pipeline, pyramid,
-        )  # fmt: skip
+    def __init__(self, steps: list[list[tuple[str, int | None]]], paths, pipeline, pyramid) -> None:
+        self.steps, self.paths, self.pipeline = steps, paths, pipeline
+        self.collate = Collate(pyramid)
 
     def __len__(self) -> int:
-        return len(self.steps_keys)
+        return len(self.steps)
 
     def __getitem__(self, i: int):
-        keys = self.steps_keys[i]
-        items = [self.pipeline.place_input(read_cloud_ply(self.paths[k]), k) for k in keys]
-        return collate_clouds(items, self.pyramid)
+        return self.collate(
+            [
+                self.pipeline.place_input(read_cloud_ply(self.paths[k]), k, d)
+                for k, d in self.steps[i]
+            ]
+        )
 
 
 def step_keys(sampler: TupleSampler, group: Sequence[PlaceTuple]) -> list[str]:
@@ -155,23 +159,29 @@ def step_keys(sampler: TupleSampler, group: Sequence[PlaceTuple]) -> list[str]:
     return list(dict.fromkeys(sampler.keys[i] for t in group for i in t.members()))
 
 
+def step_draws(
+    keys: Sequence[str], seed: int, epoch: int, step: int, variants: int | None
+) -> list[int]:
+    """The training draw of each key of a step: one of `variants` cached draws, or (None) a fresh
+    draw from a practically endless range; a pure function of (seed, epoch, step)."""
+    rng = np.random.default_rng([seed, epoch, step, 1])
+    return rng.integers(variants if variants is not None else 2**62, size=len(keys)).tolist()
+
+
 def step_batches(
     net: CGiSNet,
     pipeline: InputPipeline,
     data: PlaceData,
-    steps: list[list[PlaceTuple]],
+    steps: list[list[tuple[str, int | None]]],
     uncached: bool,
     num_workers: int,
 ) -> Iterator:
-    """Per step: its `KPConvBatch` (without a cache) or None (the cache serves the taps)."""
+    """Per step: the `KPConvBatch` of its (key, draw) inputs (without a cache) or None (the cache
+    serves the taps)."""
     if not uncached:
         return iter([None] * len(steps))
-    dataset = _StepInputs(
-        [step_keys(data.sampler, g) for g in steps],
-        data.paths,
-        pipeline,
-        net.kpconv_cfg.pyramid(random_grid_rotation=False),
-    )
+    pyramid = net.kpconv_cfg.pyramid(random_grid_rotation=True)  # only drawn inputs rotate
+    dataset = _StepInputs(steps, data.paths, pipeline, pyramid)
     return iter(DataLoader(dataset, batch_size=None, shuffle=False, num_workers=num_workers))
 
 

@@ -3,12 +3,12 @@ item 9). Presets are data; every variant derives from `default` with `dataclasse
 
 | preset | what changes | stage 1 needed |
 |---|---|---|
-| `default` | the paper's model: levels 0–4 feed the head, colour, 9,000-point cap | yes (colour) |
+| `default` | the paper's model: levels 0–4 feed the head, colour, 9,000-point cap, the official tuple rules (size quota on negatives, no rescan negatives) | yes (colour) |
 | `no_colour` | features [1] (the encoder must be a stage 1 trained without colour) | yes (no colour) |
 | `no_geometry` | only levels 2, 3, 4 feed the head | yes (colour) |
 | `no_semantics` | no stage 1: the encoder is trained by the place loss alone (no cache) | no |
 | `fixed_density` | 4,096 points, no colour (as PointNetVLAD / MinkLoc3D inputs) | yes (no colour) |
-| `demo` | small CPU run on the synthetic world (`cgisnet demo`) | yes (stage-1 demo) |
+| `demo` | small CPU run on the synthetic world (`cgisnet demo`): 2 rescan negatives, no size quota | yes (stage-1 demo) |
 | `demo_no_semantics` | the no-semantics variant at demo size | no |
 """
 
@@ -18,7 +18,7 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from cgisnet.data.inputs import InputConfig
-from cgisnet.data.tuples import TupleConfig
+from cgisnet.data.tuples import OFFICIAL_SIZE_QUOTA, TupleConfig
 from cgisnet.models.place_head import PlaceHeadConfig
 from cgisnet.train.loop import LoopConfig
 
@@ -59,6 +59,9 @@ class CacheConfig:
     """Where caches live (default `<run>/feature_cache`); each cache is a fingerprinted folder."""
     chunk_keyframes: int = 256
     """Keyframes per cache chunk (the unit of resumption)."""
+    variants: int = 4
+    """With `train_variation`: training draws cached per train keyframe (each its own point
+    subset and grid rotation); a step picks one of them at random for each cloud."""
 
 
 @dataclass(frozen=True)
@@ -91,6 +94,10 @@ class PlaceConfig:
     optimiser: AdamConfig = field(default_factory=AdamConfig)
     cache: CacheConfig = field(default_factory=CacheConfig)
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    train_variation: bool = True
+    """Each training load of a cloud draws a fresh point subset under the cap and a fresh
+    pooling-grid rotation, as the official loader (SPEC A.7, C.4); evaluation never does. False:
+    every load is the deterministic evaluation input."""
     tuples_per_step: int = 1
     """Tuples per optimiser step (the official code: 1); the loss is their mean."""
     max_tuples_per_epoch: int | None = None
@@ -107,9 +114,11 @@ class PlaceConfig:
             raise ValueError("encoder.train (w/o semantics) cannot cache the encoder taps")
         if not self.head.levels or self.tuples_per_step < 1 or self.batch_clouds < 1:
             raise ValueError("need head levels, tuples_per_step >= 1 and batch_clouds >= 1")
+        if self.cache.variants < 1:
+            raise ValueError(f"cache.variants must be >= 1, got {self.cache.variants}")
 
 
-_DEFAULT = PlaceConfig()
+_DEFAULT = PlaceConfig(tuples=TupleConfig(size_quota=OFFICIAL_SIZE_QUOTA))  # the official rules
 _NO_TRAINED_ENCODER = dict(encoder=EncoderConfig(train=True), cache=CacheConfig(enabled=False))
 _DEMO = replace(
     _DEFAULT,
@@ -118,7 +127,7 @@ _DEMO = replace(
     optimiser=AdamConfig(lr=1e-3),
     tuples_per_step=4,
     max_tuples_per_epoch=128,
-    loop=LoopConfig(epochs=16, num_threads=1),  # results depend on the thread count: fix it
+    loop=LoopConfig(epochs=16),
 )
 
 PRESETS: dict[str, PlaceConfig] = {
@@ -143,7 +152,7 @@ PRESETS: dict[str, PlaceConfig] = {
         cache=CacheConfig(enabled=False),
         input=InputConfig(max_points=2000),
         max_tuples_per_epoch=64,
-        loop=LoopConfig(epochs=2, num_threads=1),
+        loop=LoopConfig(epochs=2),
     ),
 }
 """Named stage-2 configurations."""

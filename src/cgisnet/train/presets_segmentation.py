@@ -14,6 +14,7 @@ Stage 1 without colour: `--set input.use_colour=false` (the network then takes [
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 from cgisnet.data.inputs import InputConfig
 from cgisnet.models.config import PRESETS as NETWORKS
@@ -69,6 +70,10 @@ class SegmentationConfig:
     """The run's name in logs and summaries."""
     network: KPConvConfig = field(default_factory=KPConvConfig)
     """The KP-FCNN; its `in_features_dim` follows `input.use_colour`."""
+    train_on: Literal["frames", "keyframes"] = "frames"
+    """"frames": every usable candidate frame of the train scans (every 15th frame, as the
+    official stage 1, SPEC B.2, E.6; the build stores them unless `segmentation_frames` is off),
+    "keyframes": the 0.7 m keyframes only. Validation uses the val keyframes either way."""
     input: InputConfig = field(default_factory=lambda: InputConfig(max_points=None))
     """Point cap (None: the 80th percentile of the train clouds, SPEC A.7), colour, data seed
     (point caps and grid rotations, drawn per (epoch, cloud))."""

@@ -23,11 +23,11 @@ import torch
 from tqdm import tqdm
 
 from cgisnet.data.batch import Collate
-from cgisnet.data.clouds import SegmentationClouds, XyzOnly, sizes_after_regrid
+from cgisnet.data.clouds import SegmentationClouds, XyzOnly, sizes_after_regrid, stage1_clouds
 from cgisnet.data.inputs import InputPipeline
-from cgisnet.io.artifacts import Manifest
 from cgisnet.io.config import config_from_dict
 from cgisnet.io.errors import InputError
+from cgisnet.io.manifest import Manifest
 from cgisnet.kpconv.calibration import (
     calibrate_batch_limit,
     calibrate_max_in_points,
@@ -82,10 +82,11 @@ class SegmentationTask:
         manifest = Manifest.read(self.dataset)
         net = cfg.resolved_network()
         pipeline = InputPipeline(cfg.input, net.first_subsampling_dl_m, manifest.grid_m)
-        train = SegmentationClouds(manifest, "train", replace(pipeline, config=replace(
-            cfg.input, max_points=None)))  # fmt: skip
+        train_clouds = stage1_clouds(manifest, "train", cfg.train_on == "frames")
+        uncapped = replace(pipeline, config=replace(cfg.input, max_points=None))
+        train = SegmentationClouds(manifest, train_clouds, uncapped)
         if len(train) == 0:
-            raise InputError(f"{self.dataset}: split 'train' has no keyframes to train on")
+            raise InputError(f"{self.dataset}: split 'train' has no clouds to train on")
         sizes = sizes_after_regrid(train, cfg.loop.num_workers)
         if resumed is not None:
             net = config_from_dict(KPConvConfig, resumed["kpconv_config"], "checkpoint")
@@ -98,8 +99,8 @@ class SegmentationTask:
             net, max_in, limit = self._calibrate(train, sizes, net)
         self.net, self.calibration = net, (max_in, limit)
         pipeline = replace(pipeline, config=replace(cfg.input, max_points=max_in))
-        self.train_set = SegmentationClouds(manifest, "train", pipeline)
-        self.val_set = SegmentationClouds(manifest, "val", pipeline)
+        self.train_set = SegmentationClouds(manifest, train_clouds, pipeline)
+        self.val_set = SegmentationClouds(manifest, manifest.split_keyframes("val"), pipeline)
         self.sizes = np.minimum(sizes, max_in)
         val_sizes = np.minimum(sizes_after_regrid(self.val_set, cfg.loop.num_workers), max_in)
         self.model = KPFCNN(net).to(device)
