@@ -104,3 +104,47 @@ def test_place_head_widest_level_is_not_projected_and_levels_select():
     out.sum().backward()
     for name, p in head.named_parameters():
         assert p.grad is not None and torch.isfinite(p.grad).all(), name
+
+
+@torch.no_grad()
+def test_netvlad_kmeans_init_assigns_each_point_to_its_nearest_centre():
+    """After `init_from_features` the soft assignment is softmax(−α‖x − c_k‖²): its argmax is the
+    nearest centre, the centres sit on the data's clusters, and the second-nearest centre gets
+    `tail` of the nearest one's weight on average (geometric mean)."""
+    gen = torch.Generator().manual_seed(0)
+    k, d = 8, 6
+    true_centres = 10 * torch.randn(k, d, generator=gen)
+    x = (true_centres[:, None, :] + 0.3 * torch.randn(k, 40, d, generator=gen)).reshape(-1, d)
+    net = NetVLAD(d, k, 4)
+    alpha = net.init_from_features(x, seed=0, tail=0.01)
+    centres = net.centres.T  # (K, D)
+    nearest = torch.cdist(x, centres).argmin(dim=1)
+    logits = x @ net.assignment.weight.T + net.assignment.bias
+    assert torch.equal(logits.argmax(dim=1), nearest)
+    # k-means converged: every centre is the mean of the points nearest to it
+    for c in nearest.unique():
+        assert torch.allclose(centres[c], x[nearest == c].mean(dim=0), atol=1e-3)
+    top2 = torch.softmax(logits.double(), dim=1).topk(2, dim=1).values
+    assert math.isclose(float(torch.log(top2[:, 1] / top2[:, 0]).mean().exp()), 0.01, rel_tol=1e-3)
+    assert alpha > 0
+
+
+def test_netvlad_kmeans_init_refuses_too_few_features():
+    net = NetVLAD(6, 8, 4)
+    with pytest.raises(ValueError, match="at least 8 features of size 6"):
+        net.init_from_features(torch.randn(5, 6))
+
+
+@torch.no_grad()
+def test_place_head_cluster_init_is_seeded_and_needs_every_level():
+    cfg = PlaceHeadConfig(levels=(0, 2), level_dims=(4, 6, 8), num_clusters=4, out_dim=3)
+    taps = [torch.randn(50, 4), None, torch.randn(30, 8)]
+    heads = [PlaceHead(cfg) for _ in range(3)]
+    heads[1].load_state_dict(heads[0].state_dict())
+    before = heads[0].netvlad.centres.clone()
+    heads[0].init_clusters(taps, rows=20, seed=1)
+    heads[1].init_clusters(taps, rows=20, seed=1)
+    assert torch.equal(heads[0].netvlad.centres, heads[1].netvlad.centres)
+    assert not torch.equal(heads[0].netvlad.centres, before)
+    with pytest.raises(ValueError, match="no features of level 2"):
+        heads[2].init_clusters([taps[0], None, None], rows=20, seed=1)

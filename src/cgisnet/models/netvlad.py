@@ -14,6 +14,7 @@ head is memory-bound otherwise (benchmarks/bench_place_head.py).
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -21,6 +22,13 @@ from torch.autograd.function import once_differentiable
 
 CPU_CHUNK_ELEMENTS = 1 << 19
 """Projected values per CPU chunk (2 MiB of float32: one core's L2); 512 rows at D = 1024."""
+
+ASSIGNMENT_FLOOR = 1e-20
+"""Soft assignments below this are set to 0. A sharp softmax (a trained or k-means-initialised
+head) underflows to subnormal floats, which x86 CPUs process many times slower: a forward +
+backward took 3.4x as long without the floor (`benchmarks/bench_assignment_floor.py`, 1 thread).
+1e-20 is far below what weights summing to 1 resolve in float32 (eps 1.2e-7): descriptors move
+by < 1e-7."""
 
 Projection = tuple[torch.Tensor, torch.Tensor, float]
 """`(weight (D, C), bias (D,), negative_slope)` of `LeakyReLU(x Wᵀ + b)`."""
@@ -56,6 +64,7 @@ class _LevelSums(torch.autograd.Function):
         for b, start, stop in _chunks(counts, chunk_rows):
             p = _project(x[start:stop], proj_w, proj_b, slope, keep_pre=False)[1]
             a = torch.softmax(torch.addmm(assign_b, p, assign_w.T), dim=1)
+            a.masked_fill_(a < ASSIGNMENT_FLOOR, 0.0)
             assign[start:stop] = a
             sums[b].addmm_(p.T, a)
             mass[b] += a.sum(dim=0)
@@ -139,6 +148,43 @@ class NetVLAD(nn.Module):
         self.assignment = nn.Linear(feature_dim, num_clusters, bias=True)
         self.centres = nn.Parameter(torch.randn(feature_dim, num_clusters) / feature_dim**0.5)
         self.reduction = nn.Linear(feature_dim * num_clusters, out_dim, bias=True)
+
+    @torch.no_grad()
+    def init_from_features(
+        self, features: torch.Tensor, seed: int = 0, tail: float = 0.01, iterations: int = 25
+    ) -> float:
+        """Arandjelović et al.'s NetVLAD initialisation from sample features (N, D): centres =
+        k-means centroids, assignment `w_k = 2α c_k`, `b_k = −α‖c_k‖²` — the softmax of
+        `−α‖x − c_k‖²` — with α such that a point's second-nearest centre gets `tail` of the
+        weight of its nearest on average. Returns α.
+
+        Why (measured, #15): with PyTorch's default init the assignment is nearly uniform (entropy
+        4.14 of ln 64 = 4.16 nats on demo features) and every cluster's residual is dominated by
+        the cloud's mean feature, so the untrained descriptor is a function of mean pooling and
+        the head needs many steps before its clusters mean anything.
+        """
+        import faiss  # the project's vector library; here only for its k-means
+
+        x = features.detach().float().cpu().contiguous().numpy()
+        k = self.num_clusters
+        if x.shape[0] < k or x.shape[1] != self.feature_dim:
+            raise ValueError(
+                f"NetVLAD init needs at least {k} features of size {self.feature_dim}, "
+                f"got {tuple(x.shape)}"
+            )
+        kmeans = faiss.Kmeans(x.shape[1], k, niter=iterations, seed=seed, verbose=False)
+        kmeans.train(x)
+        centres = kmeans.centroids
+        index = faiss.IndexFlatL2(x.shape[1])
+        index.add(centres)
+        sq, _ = index.search(x, 2)
+        gap = float(np.mean(sq[:, 1] - sq[:, 0]))
+        alpha = -np.log(tail) / max(gap, 1e-12)
+        c = torch.from_numpy(centres).to(self.centres)
+        self.centres.copy_(c.T)
+        self.assignment.weight.copy_(2 * alpha * c)
+        self.assignment.bias.copy_(-alpha * (c**2).sum(dim=1))
+        return float(alpha)
 
     def level_sums(
         self, features: torch.Tensor, counts: list[int], projection: Projection | None = None

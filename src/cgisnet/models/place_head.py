@@ -84,6 +84,23 @@ class PlaceHead(nn.Module):
         )
         self.netvlad = NetVLAD(width, cfg.num_clusters, cfg.out_dim)
 
+    @torch.no_grad()
+    def init_clusters(
+        self, level_features: Sequence[torch.Tensor | None], rows: int, seed: int
+    ) -> float:
+        """`NetVLAD.init_from_features` on the projected points of every head level, `rows`
+        drawn per level (all of a level with fewer); the projections keep their init. Returns α."""
+        gen = torch.Generator().manual_seed(seed)
+        sample = []
+        for lvl in self.cfg.levels:
+            x = level_features[lvl]
+            if x is None or x.shape[0] == 0:
+                raise ValueError(f"cluster init: no features of level {lvl}")
+            pick = torch.randperm(x.shape[0], generator=gen)[:rows].to(x.device)
+            module = self.projections[str(lvl)]
+            sample.append(module(x[pick]))
+        return self.netvlad.init_from_features(torch.cat(sample), seed)
+
     def forward(
         self, level_features: Sequence[torch.Tensor], level_lengths: Sequence[torch.Tensor]
     ) -> torch.Tensor:

@@ -25,7 +25,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from cgisnet.data.batch import Collate
 from cgisnet.data.clouds import variant_key
+from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.errors import InputError
 from cgisnet.losses.deformable import deformable_regularizer
 from cgisnet.losses.place import lazy_quadruplet_loss, lazy_triplet_loss
@@ -86,6 +88,19 @@ def tuple_loss(desc: torch.Tensor, rows: torch.Tensor, cfg: PlaceConfig) -> torc
     return lazy_quadruplet_loss(anchor, pos, neg, other, cfg.loss.margin, cfg.loss.second_margin)
 
 
+def grad_norms(net) -> dict[str, float]:
+    """L2 norm of the gradient of each part of the network: every projection, NetVLAD's centres,
+    assignment and reduction, the encoder as a whole (when trained)."""
+    sums: dict[str, float] = {}
+    for name, p in net.named_parameters():
+        if p.grad is None:
+            continue
+        parts = name.split(".")
+        group = "encoder" if parts[0] == "encoder" else ".".join(parts[1:3])
+        sums[group] = sums.get(group, 0.0) + float(p.grad.detach().pow(2).sum())
+    return {g: v**0.5 for g, v in sums.items()}
+
+
 class PlaceTask:
     """Stage 2 as a `train.loop.Task`."""
 
@@ -115,12 +130,14 @@ class PlaceTask:
         self.scheduler = torch.optim.lr_scheduler.ExponentialLR(
             self.optimizer, gamma=cfg.optimiser.lr_decay
         )
+        if cfg.cache.enabled:
+            self._prepare_cache()
+        if cfg.head_init.clusters == "kmeans":
+            self._init_clusters()
         self.model: torch.nn.Module = trainable
         if dist.enabled:
             ids = [device.index] if device.type == "cuda" else None
             self.model = torch.nn.parallel.DistributedDataParallel(trainable, device_ids=ids)
-        if cfg.cache.enabled:
-            self._prepare_cache()
 
     def _prepare_cache(self) -> None:
         cfg, dist, net = self.cfg, self.dist, self.net
@@ -150,6 +167,34 @@ class PlaceTask:
             self.cache.disk_bytes() / max(len(self.cache), 1) / 2**20, cfg.cache.dtype,
         )  # fmt: skip
 
+    @torch.no_grad()
+    def _init_clusters(self) -> None:
+        """NetVLAD's clusters from k-means of the projected points of evenly spaced training
+        keyframes (their evaluation inputs; from the cache when there is one). Deterministic, so
+        every DDP rank gets the same head; a resumed run then loads its trained weights."""
+        init, keys = self.cfg.head_init, self.data.sampler.keys
+        picks = np.linspace(0, len(keys) - 1, min(init.sample_clouds, len(keys))).astype(int)
+        chosen = [keys[i] for i in dict.fromkeys(picks.tolist())]
+        levels, was_training = self.cfg.head.levels, self.net.training
+        self.net.eval()  # a trained encoder's BatchNorm must not update its statistics here
+        if self.cache is not None:
+            taps = self.cache.taps(chosen, self.device)[0]
+        else:
+            collate = Collate(self.net.kpconv_cfg.pyramid(random_grid_rotation=False))
+            parts: dict[int, list[torch.Tensor]] = {lvl: [] for lvl in levels}
+            for i in range(0, len(chosen), self.cfg.batch_clouds):
+                batch = collate([self.pipeline.place_input(read_cloud_ply(self.data.paths[k]), k)
+                                 for k in chosen[i : i + self.cfg.batch_clouds]])  # fmt: skip
+                out = self.net.encode(batch.to(self.device))
+                for lvl in levels:
+                    parts[lvl].append(out[lvl])
+            taps = [
+                torch.cat(parts[lvl]) if lvl in parts else None for lvl in range(max(levels) + 1)
+            ]
+        alpha = self.net.head.init_clusters(taps, init.rows_per_level, self.cfg.loop.seed)
+        self.net.train(was_training)
+        log.info("NetVLAD clusters: k-means of %d training clouds (alpha %.3g)", len(chosen), alpha)
+
     def can_validate(self) -> bool:
         return bool(self.data.val_keyframes)
 
@@ -158,7 +203,7 @@ class PlaceTask:
         cfg, net, data, dist = self.cfg, self.net, self.data, self.dist
         steps, inputs = self._epoch_steps(epoch)
         net.train()
-        losses, active = [], 0
+        losses, active, norms = [], 0, {}
         batches = step_batches(net, self.pipeline, data, inputs, self.cache is None,
                                cfg.loop.num_workers)  # fmt: skip
         show = self.progress and dist.is_main
@@ -183,6 +228,8 @@ class PlaceTask:
                 loss = loss + reg.to(self.device)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            for group, norm in grad_norms(net).items():
+                norms[group] = norms.get(group, 0.0) + norm / len(steps)
             self.optimizer.step()
             losses.append(float(per_tuple.detach().sum()))
             active += int((per_tuple.detach() > 0).sum())
@@ -192,7 +239,7 @@ class PlaceTask:
         loss_sum, active_sum, num_tuples, num_steps = all_reduce_sum(totals, dist).tolist()
         n = max(num_tuples, 1)
         return {"loss": loss_sum / n, "active_fraction": active_sum / n,
-                "tuples": int(num_tuples), "steps": int(num_steps)}  # fmt: skip
+                "tuples": int(num_tuples), "steps": int(num_steps), "grad_norm": norms}  # fmt: skip
 
     def _epoch_steps(self, epoch: int):
         """This rank's steps of an epoch (their tuples), and per step its distinct (key, draw)

@@ -78,6 +78,20 @@ class EncoderConfig:
 
 
 @dataclass(frozen=True)
+class HeadInitConfig:
+    """How NetVLAD's clusters start (the projections always keep PyTorch's default init)."""
+
+    clusters: Literal["kmeans", "random"] = "kmeans"
+    """"kmeans": centres from k-means of the projected training points and a matching sharp
+    assignment (Arandjelović et al.'s NetVLAD init; `NetVLAD.init_from_features`). "random": the
+    official code's PyTorch default init (nearly uniform assignment; fits far slower, #15)."""
+    sample_clouds: int = 64
+    """Training keyframes (evaluation inputs, evenly spaced) whose points feed the k-means."""
+    rows_per_level: int = 16384
+    """Points drawn per head level from those clouds."""
+
+
+@dataclass(frozen=True)
 class PlaceConfig:
     """Everything stage 2 depends on (SPEC Part 2 C, D; Part 3 items 4, 7, 9)."""
 
@@ -88,6 +102,8 @@ class PlaceConfig:
     match the encoder)."""
     head: PlaceHeadConfig = field(default_factory=PlaceHeadConfig)
     """Levels feeding the head (the paper's "w/o geometry": 2, 3, 4), NetVLAD clusters, size."""
+    head_init: HeadInitConfig = field(default_factory=HeadInitConfig)
+    """NetVLAD's initial clusters (k-means of the data, or the official random init)."""
     tuples: TupleConfig = field(default_factory=TupleConfig)
     """Positives, negatives, the n* rule, rescan negatives, size quota, tuple seed."""
     loss: LossConfig = field(default_factory=LossConfig)
