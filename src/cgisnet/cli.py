@@ -33,6 +33,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("cgisnet.retrieval.cli_evaluate", "the paper's protocol -> results.json"),
     "query": ("cgisnet.retrieval.cli_query", "top-k places of a cloud from a saved database"),
     "demo": ("cgisnet.demo", "run the whole pipeline on a generated world"),
+    "bench": ("cgisnet.bench", "the pipeline at benchmark scale, writes docs/results.md"),
     "report": ("cgisnet.report.cli", "tables, plots and figures from results.json"),
 }
 

@@ -170,3 +170,28 @@ def test_truncated_results_file(tmp_path):
     path.write_text(path.read_text()[:200])
     with pytest.raises(FormatError, match="valid JSON"):
         read_results(path)
+
+
+def test_top1_failures_counts_each_kind_once():
+    from cgisnet.retrieval.results import top1_failures
+
+    kf = {
+        "a/0": {"scan": "a_00", "scene": "a"},
+        "a/9": {"scan": "a_00", "scene": "a"},
+        "r/0": {"scan": "a_01", "scene": "a"},
+        "b/0": {"scan": "b_00", "scene": "b"},
+    }
+
+    def q(retrieved, success, answerable=True):
+        return {
+            "id": "a/0",
+            "retrieved": [retrieved],
+            "success": [success],
+            "answerable": answerable,
+        }
+
+    results = {"keyframes": kf, "queries": [
+        q("a/9", True), q("a/9", False), q("r/0", False), q("r/0", False),
+        q("b/0", False), q("b/0", False, answerable=False),
+    ]}  # fmt: skip
+    assert top1_failures(results) == {"too_far": 1, "rescan": 2, "other_scene": 1}

@@ -179,3 +179,22 @@ def validate_results(results: Any, path: str | Path = "<results>") -> None:
             raise FormatError(path, f"queries[{n}]", "retrieved/success/descriptor_l2 alike long")
         if known and any(i not in known for i in [q["id"], *q["retrieved"]]):
             raise FormatError(path, f"queries[{n}]", "ids listed under keyframes")
+
+
+def top1_failures(results: dict) -> dict[str, int]:
+    """Why top-1 retrievals failed, counted over answerable queries: `rescan` (another scan of the
+    query's scene — the protocol counts it wrong), `too_far` (the right scan, centroids at least
+    `success_m` apart) and `other_scene`."""
+    keyframes = results["keyframes"]
+    counts = {"other_scene": 0, "rescan": 0, "too_far": 0}
+    for q in results["queries"]:
+        if not q["answerable"] or q["success"][0]:
+            continue
+        query, top = keyframes[q["id"]], keyframes[q["retrieved"][0]]
+        if top["scan"] == query["scan"]:
+            counts["too_far"] += 1
+        elif top["scene"] == query["scene"]:
+            counts["rescan"] += 1
+        else:
+            counts["other_scene"] += 1
+    return counts

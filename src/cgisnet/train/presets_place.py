@@ -10,6 +10,11 @@ item 9). Presets are data; every variant derives from `default` with `dataclasse
 | `fixed_density` | 4,096 points, no colour (as PointNetVLAD / MinkLoc3D inputs) | yes (no colour) |
 | `demo` | small CPU run on the synthetic world (`cgisnet demo`): 2 rescan negatives, no size quota | yes (stage-1 demo) |
 | `demo_no_semantics` | the no-semantics variant at demo size | no |
+| `bench` | `cgisnet bench`: the demo's rules, every anchor once per epoch, 6 epochs, LR × 0.9 | yes (stage-1 bench) |
+| `bench_no_semantics`, `bench_no_colour`, `bench_no_geometry`, `bench_fixed_density` | the variants at bench size | as their paper presets |
+
+Every preset starts NetVLAD's clusters from k-means of the training points (`head_init`); the
+official random init is `--set head_init.clusters=random` (it fits far slower: docs/fitting.md).
 """
 
 from __future__ import annotations
@@ -146,20 +151,31 @@ _DEMO = replace(
     loop=LoopConfig(epochs=16),
 )
 
+_BENCH = replace(
+    _DEMO,
+    name="CGiS-Net (bench)",
+    max_tuples_per_epoch=None,  # every anchor once per epoch, as the official sampler
+    optimiser=AdamConfig(lr=1e-3, lr_decay=0.9),
+    loop=LoopConfig(epochs=6),
+)
+
+
+def _ablations(base: PlaceConfig, label: str) -> dict[str, PlaceConfig]:
+    """The paper's variants of `base` (Table II): w/o colour, w/o geometry, fixed density."""
+    return {
+        "no_colour": replace(base, name=f"CGiS-Net ({label}w/o colour)",
+                             input=replace(base.input, use_colour=False)),
+        "no_geometry": replace(base, name=f"CGiS-Net ({label}w/o geometry)",
+                               head=replace(base.head, levels=(2, 3, 4))),
+        "fixed_density": replace(base, name=f"CGiS-Net ({label}fixed density)",
+                                 input=replace(base.input, max_points=4096, use_colour=False)),
+    }  # fmt: skip
+
+
 PRESETS: dict[str, PlaceConfig] = {
     "default": _DEFAULT,
-    "no_colour": replace(
-        _DEFAULT, name="CGiS-Net (w/o colour)", input=InputConfig(use_colour=False)
-    ),
-    "no_geometry": replace(
-        _DEFAULT, name="CGiS-Net (w/o geometry)", head=PlaceHeadConfig(levels=(2, 3, 4))
-    ),
+    **_ablations(_DEFAULT, ""),
     "no_semantics": replace(_DEFAULT, name="CGiS-Net (w/o semantics)", **_NO_TRAINED_ENCODER),
-    "fixed_density": replace(
-        _DEFAULT,
-        name="CGiS-Net (fixed density)",
-        input=InputConfig(max_points=4096, use_colour=False),
-    ),
     "demo": _DEMO,
     "demo_no_semantics": replace(
         _DEMO,
@@ -170,5 +186,16 @@ PRESETS: dict[str, PlaceConfig] = {
         max_tuples_per_epoch=64,
         loop=LoopConfig(epochs=2),
     ),
+    "bench": _BENCH,
+    "bench_no_semantics": replace(
+        _BENCH,
+        name="CGiS-Net (bench, w/o semantics)",
+        encoder=EncoderConfig(train=True, preset="small"),
+        cache=CacheConfig(enabled=False),
+        input=InputConfig(max_points=2000),
+        max_tuples_per_epoch=128,
+        loop=LoopConfig(epochs=2),
+    ),
+    **{f"bench_{k}": v for k, v in _ablations(_BENCH, "bench, ").items()},
 }
 """Named stage-2 configurations."""

@@ -4,6 +4,7 @@
 |---|---|---|
 | `paper` | `models.config.PRESETS["paper"]` | SPEC B.3: SGD 1e-2 / 0.98, wd 1e-3, × 0.1 per 150 epochs, 500 epochs, batch ≈ 8 |
 | `small` | `models.config.PRESETS["small"]` | CPU minutes on the synthetic world (`cgisnet demo`): 8 cm grid, short epochs |
+| `bench` | `models.config.PRESETS["small"]` | `cgisnet bench`: `small` trained longer (20 epochs, LR × 0.95 per epoch) |
 
 The learning rate, momentum, weight decay and clipping of `small` are the paper's (they learn on
 the synthetic world); only the schedule (12 epochs of 50 steps, LR × 0.9 per epoch), batch (≈ 4
@@ -98,6 +99,14 @@ PRESETS: dict[str, SegmentationConfig] = {
         optimiser=SGDConfig(lr_decay_per_epoch=0.9),
         batches=SegmentationBatchConfig(epoch_steps=50, batch_num=4.0, calibration_clouds=60),
         loop=LoopConfig(epochs=12, checkpoint_every=0, num_workers=2, num_threads=1),
+    ),
+    "bench": SegmentationConfig(
+        name="stage 1 (bench)",
+        network=NETWORKS["small"],
+        input=InputConfig(max_points=3000),
+        optimiser=SGDConfig(lr_decay_per_epoch=0.95),
+        batches=SegmentationBatchConfig(epoch_steps=50, batch_num=4.0, calibration_clouds=60),
+        loop=LoopConfig(epochs=20, checkpoint_every=0, num_workers=2, num_threads=1),
     ),
 }
 """Named stage-1 configurations."""

@@ -1,0 +1,123 @@
+"""Does stage 2 fit its own training split? A fast probe on the feature cache.
+
+    .venv/bin/python scripts/diagnose_place_fit.py --dataset DEMO/scannetpr \
+        --stage1 DEMO/runs/stage1/best.pt --cache DIR [--preset demo] [--init kmeans|random] \
+        [--levels 2,3,4] [--epochs 12] [--lr 1e-3] [--weight-decay 0]
+
+It builds the preset's network and cache exactly as `cgisnet train-place` does (evaluation inputs,
+no input variation), prints what the untrained head sees (per level: feature norms, how much of
+them is the cloud's mean, the soft assignment's entropy), then trains the head on every anchor
+per epoch at a constant learning rate and after each epoch prints the loss, the share of tuples
+with a non-zero loss and **train-split** Recall@1 with its failures (rescan of the right room,
+right scan but too far, other scene), plus mean descriptor distances within a scan, to rescans
+and to other scenes. One torch thread; seeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+from cgisnet.retrieval.evaluate import ProtocolConfig, evaluate_descriptors
+from cgisnet.retrieval.results import top1_failures
+from cgisnet.train.place import PlaceTask, tuple_loss
+from cgisnet.train.presets_place import PRESETS
+from cgisnet.train.runtime import Distributed
+
+
+def describe(head, cache, keys, batch=32) -> torch.Tensor:
+    with torch.no_grad():
+        return torch.cat(
+            [head(*cache.taps(keys[i : i + batch])) for i in range(0, len(keys), batch)]
+        )
+
+
+def report(tag, task, keyframes) -> None:
+    m, head, cache = task.data.manifest, task.net.head, task.cache
+    x = describe(head, cache, [kf.id for kf in keyframes])
+    d = torch.cdist(x, x)
+    scans = np.array([kf.scan for kf in keyframes])
+    scenes = np.array([kf.scene for kf in keyframes])
+    same_scan = torch.tensor(scans[:, None] == scans[None])
+    same_scene = torch.tensor(scenes[:, None] == scenes[None])
+    off = ~torch.eye(len(keyframes), dtype=torch.bool)
+    r = evaluate_descriptors(x.numpy(), keyframes, m.ground_truth("train"), method="probe",
+                             dataset={"split": "train"}, cfg=ProtocolConfig(ks=(1,), store_k=1))  # fmt: skip
+    fails = top1_failures(r)
+    print(f"[{tag}] train R@1 {100 * r['recall_at_k']['1']:.1f} % of {len(r['queries'])} queries; "
+          f"failures: rescan {fails['rescan']}, right scan too far {fails['too_far']}, other scene "
+          f"{fails['other_scene']}; mean distance same scan {d[same_scan & off].mean():.3f}, "
+          f"rescan {d[same_scene & ~same_scan].mean():.3f}, other scene {d[~same_scene].mean():.3f}",
+          flush=True)  # fmt: skip
+
+
+def untrained_stats(task, keys) -> None:
+    head = task.net.head
+    taps, _ = task.cache.taps(keys[:8])
+    with torch.no_grad():
+        for lvl in head.cfg.levels:
+            p = head.projections[str(lvl)](taps[lvl])
+            a = torch.softmax(head.netvlad.assignment(p), dim=1)
+            entropy = float(-(a * a.clamp_min(1e-30).log()).sum(1).mean())
+            print(f"level {lvl}: |projected point| {p.norm(dim=1).mean():.2f}, |cloud mean| "
+                  f"{p.mean(0).norm():.2f}; assignment entropy {entropy:.2f} of "
+                  f"{np.log(a.shape[1]):.2f} nats, largest weight {a.max(1).values.mean():.3f}",
+                  flush=True)  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dataset", type=Path, required=True)
+    ap.add_argument("--stage1", type=Path, required=True)
+    ap.add_argument("--cache", type=Path, required=True, help="feature-cache root (reused)")
+    ap.add_argument("--preset", default="demo")
+    ap.add_argument("--init", choices=("kmeans", "random"), default="kmeans")
+    ap.add_argument("--levels", default=None, help="head levels, e.g. 2,3,4 (default: preset's)")
+    ap.add_argument("--epochs", type=int, default=12)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--weight-decay", type=float, default=0.0)
+    ap.add_argument("--tuples-per-step", type=int, default=4)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    cfg = PRESETS[args.preset]
+    levels = cfg.head.levels if args.levels is None else tuple(map(int, args.levels.split(",")))
+    cfg = replace(cfg, head=replace(cfg.head, levels=levels), train_variation=False,
+                  head_init=replace(cfg.head_init, clusters=args.init),
+                  cache=replace(cfg.cache, dir=str(args.cache)))  # fmt: skip
+    task = PlaceTask(args.dataset, args.cache / "unused-run", cfg, args.stage1, progress=False)
+    task.setup(torch.device("cpu"), Distributed(), None)
+    keyframes = task.data.manifest.split_keyframes("train")
+    untrained_stats(task, task.data.sampler.keys)
+    report("untrained", task, keyframes)
+    head, sampler = task.net.head, task.data.sampler
+    opt = torch.optim.Adam(head.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    for epoch in range(1, args.epochs + 1):
+        start, tuples, total, active = time.perf_counter(), sampler.epoch_tuples(epoch), 0.0, 0
+        for s in range(0, len(tuples), args.tuples_per_step):
+            group = [t.members() for t in tuples[s : s + args.tuples_per_step]]
+            distinct = list(dict.fromkeys(i for members in group for i in members))
+            where = {i: j for j, i in enumerate(distinct)}
+            rows = torch.tensor([[where[i] for i in members] for members in group])
+            per_tuple = tuple_loss(
+                head(*task.cache.taps([sampler.keys[i] for i in distinct])), rows, cfg
+            )
+            opt.zero_grad()
+            per_tuple.mean().backward()
+            opt.step()
+            total += float(per_tuple.detach().sum())
+            active += int((per_tuple.detach() > 0).sum())
+        print(f"epoch {epoch}: loss {total / len(tuples):.4f}, non-zero loss {active / len(tuples):.0%} "
+              f"of {len(tuples)} tuples ({time.perf_counter() - start:.0f} s)", flush=True)  # fmt: skip
+        report(f"epoch {epoch}", task, keyframes)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,235 @@
+"""The whole pipeline as numbered, idempotent steps: what `cgisnet demo` and `cgisnet bench` run.
+
+Every step calls the library function behind a `cgisnet` command (the same a user runs, with the
+same presets) and skips or resumes what a previous run finished, so a run killed half-way and
+started again completes the job with the same result:
+
+1. `synth`               a synthetic world in ScanNet's layout, unless `scans` names a ScanNet-layout
+                         folder of the user's (then that folder is used as it is)
+2. `build`               ScanNetPR from it (keyframes, crops, tuples, evaluation ground truth)
+3. `train-segmentation`  stage 1 (and a second stage 1 without colour when an ablation needs one)
+4. `train-place`         stage 2: CGiS-Net, "w/o semantics" and any ablation presets
+5. `evaluate`            the paper's protocol on each split in `splits` for every method and two
+                         references that need no learning (a histogram, random descriptors)
+6. `report`              Table I, Recall@K plot, top-1 figure, HTML browser (test split)
+7. results document      with `results_md`: recalls on every split, learning curves, failures
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from cgisnet.io.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """What a pipeline run makes; `cgisnet demo` and `cgisnet bench` are two presets of it."""
+
+    out: Path = Path("demo")
+    """Folder for everything the run writes."""
+    scans: Path | None = None
+    """A ScanNet-layout folder (scans/<scene>_<nn>/ with the exported files or .sens, and
+    Tasks/Benchmark split lists) to use instead of generating a world."""
+    scenes: int = 10
+    """Synthetic scenes (split by scene into train / val / test); unused with `scans`."""
+    scans_per_scene: int = 3
+    """Scans per synthetic scene (rescans: moved furniture, other lighting and trajectory)."""
+    seed: int = 0
+    """Seed of the synthetic world."""
+    workers: int = 2
+    """Processes for world generation and the build."""
+    crop: str = "official"
+    """Crop recipe of the build ("official" or "visible")."""
+    device: str = "auto"
+    """Training / inference device."""
+    stage1_preset: str = "small"
+    """Stage-1 preset (`cgisnet train-segmentation --preset`)."""
+    stage2_preset: str = "demo"
+    """Stage-2 preset of CGiS-Net (`cgisnet train-place --preset`)."""
+    no_semantics_preset: str | None = "demo_no_semantics"
+    """Stage-2 preset of the w/o-semantics variant; None skips it."""
+    ablations: tuple[str, ...] = ()
+    """Further stage-2 presets (e.g. bench_no_colour); one without colour gets a stage 1 trained
+    without colour."""
+    splits: tuple[str, ...] = ("test",)
+    """Splits every method is evaluated on (the report shows the first)."""
+    results_md: Path | None = None
+    """Where to write the results document (recalls per split, curves, failures); None: none."""
+    title: str = "demo"
+    """Name of the run in its log lines."""
+
+
+class _Steps:
+    """Numbered, timed steps with one log line each; remembers each step's seconds."""
+
+    def __init__(self, title: str, total: int) -> None:
+        self.title, self.total, self.number, self.seconds = title, total, 0, {}
+
+    def __call__(self, name: str):
+        self.number += 1
+        log.info("%s %d/%d: %s", self.title, self.number, self.total, name)
+        return _Timer(self, name)
+
+
+class _Timer:
+    def __init__(self, steps: _Steps, name: str) -> None:
+        self.steps, self.name = steps, name
+
+    def __enter__(self) -> None:
+        self.start = time.perf_counter()
+
+    def __exit__(self, *exc) -> None:
+        if exc[0] is None:
+            s = self.steps
+            s.seconds[self.name] = time.perf_counter() - self.start
+            log.info("%s %d/%d: %s done in %.0f s", s.title, s.number, s.total, self.name,
+                     s.seconds[self.name])  # fmt: skip
+
+
+def _preset(presets: dict, name: str, what: str):
+    if name not in presets:
+        raise ConfigError(
+            f"unknown {what} preset {name!r}; choose from {', '.join(sorted(presets))}"
+        )
+    return presets[name]
+
+
+def stage2_runs(cfg: PipelineConfig) -> dict[str, str]:
+    """Method name -> stage-2 preset of every trained method of the run."""
+    from cgisnet.train.presets_place import PRESETS
+
+    runs = {"cgisnet": cfg.stage2_preset}
+    if cfg.no_semantics_preset:
+        runs["no_semantics"] = cfg.no_semantics_preset
+    for name in cfg.ablations:
+        _preset(PRESETS, name, "stage-2")
+        runs[name] = name
+    for name in runs.values():
+        _preset(PRESETS, name, "stage-2")
+    return runs
+
+
+def run_pipeline(cfg: PipelineConfig) -> dict:
+    """Run every step; returns {"results": {split: {method: path}}, "seconds": {step: s}}."""
+    from cgisnet.scannetpr.cli import PRESETS as BUILD_PRESETS
+    from cgisnet.scannetpr.cli import format_summary
+    from cgisnet.scannetpr.pipeline import run_build
+    from cgisnet.synth.config import SynthConfig
+    from cgisnet.synth.world import generate_world
+
+    runs = stage2_runs(cfg)
+    out = cfg.out
+    world = cfg.scans if cfg.scans is not None else out / "world"
+    build = out / "scannetpr"
+    steps = _Steps(cfg.title, 5 + len(runs) + len(cfg.splits) + bool(cfg.results_md))
+    start = time.perf_counter()
+    with steps("synthetic world" if cfg.scans is None else f"scans from {cfg.scans}"):
+        if cfg.scans is None:
+            synth = SynthConfig(scenes=cfg.scenes, scans_per_scene=cfg.scans_per_scene,
+                                seed=cfg.seed, workers=cfg.workers)  # fmt: skip
+            generate_world(synth, world)
+        elif not cfg.scans.is_dir():
+            raise ConfigError(f"--scans {cfg.scans}: not a folder")
+    with steps("ScanNetPR build"):
+        report = run_build(world, build, BUILD_PRESETS[cfg.crop], workers=cfg.workers)
+        log.info("%s", format_summary(report, build))
+    checkpoints = _train(cfg, build, runs, steps)
+    results = _evaluate(cfg, build, checkpoints, steps)
+    with steps("report"):
+        from cgisnet.report.cli import write_report
+
+        first = cfg.splits[0]
+        report_md = write_report(list(results[first].values()), out / "report")
+    if cfg.results_md is not None:
+        with steps("results document"):
+            from cgisnet.report.results_doc import write_results_doc
+
+            write_results_doc(cfg.results_md, results, {m: out / "runs" / m for m in runs},
+                              dict(steps.seconds), _about(cfg, runs, build))  # fmt: skip
+    _summary(cfg, results, report_md, time.perf_counter() - start)
+    return {"results": results, "seconds": steps.seconds, "report": report_md}
+
+
+def _train(cfg: PipelineConfig, build: Path, runs: dict[str, str], steps: _Steps) -> dict:
+    from cgisnet.train.place import train_place
+    from cgisnet.train.presets_place import PRESETS as PLACE_PRESETS
+    from cgisnet.train.presets_segmentation import PRESETS as SEGMENTATION_PRESETS
+    from cgisnet.train.segmentation import train_segmentation
+
+    seg = _preset(SEGMENTATION_PRESETS, cfg.stage1_preset, "stage-1")
+    places = {m: PLACE_PRESETS[p] for m, p in runs.items()}
+    stage1 = {True: cfg.out / "runs" / "stage1", False: cfg.out / "runs" / "stage1_no_colour"}
+    colours = sorted({p.input.use_colour for p in places.values() if not p.encoder.train})
+    with steps("stage 1 (segmentation)"):
+        for colour in reversed(colours):  # with colour first: the one the paper's model uses
+            seg_cfg = replace(seg, input=replace(seg.input, use_colour=colour))
+            if not colour:
+                seg_cfg = replace(seg_cfg, name=f"{seg.name}, w/o colour")
+            train_segmentation(build, stage1[colour], seg_cfg, cfg.device)
+    checkpoints = {}
+    for method, place in places.items():
+        with steps(f"stage 2 ({place.name})"):
+            first = None if place.encoder.train else stage1[place.input.use_colour] / "best.pt"
+            train_place(build, cfg.out / "runs" / method, place, first, cfg.device)
+        checkpoints[method] = str(cfg.out / "runs" / method / "best.pt")
+    return {**checkpoints, "histogram": "histogram", "random": "random"}
+
+
+def _evaluate(cfg: PipelineConfig, build: Path, methods: dict, steps: _Steps) -> dict:
+    from cgisnet.retrieval.describer import is_checkpoint_spec, load_describer
+    from cgisnet.retrieval.evaluate import evaluate_split
+
+    results: dict[str, dict[str, Path]] = {}
+    folder = cfg.out / "results"
+    for split in cfg.splits:
+        with steps(f"evaluation on the {split} split"):
+            for name, spec in methods.items():
+                path = folder / (f"{name}.json" if split == "test" else f"{split}/{name}.json")
+                evaluate_split(
+                    build, split, load_describer(spec, cfg.device), path,
+                    config={"method_spec": spec},
+                    checkpoint=spec if is_checkpoint_spec(spec) else None,
+                )  # fmt: skip
+                results.setdefault(split, {})[name] = path
+    return results
+
+
+def _about(cfg: PipelineConfig, runs: dict[str, str], build: Path) -> list[str]:
+    """The results document's description of the run."""
+    from cgisnet.io.manifest import Manifest
+
+    manifest = Manifest.read(build)
+    world = (f"the ScanNet-layout folder `{cfg.scans}`" if cfg.scans is not None else
+             f"a generated world of {cfg.scenes} scenes × {cfg.scans_per_scene} scans "
+             f"(seed {cfg.seed})")  # fmt: skip
+    sizes = ", ".join(f"{split} {len(manifest.split_keyframes(split))}"
+                      for split in ("train", "val", "test"))  # fmt: skip
+    return [
+        f"- Data: {world}; keyframes per split: {sizes}.",
+        f"- Stage 1: preset `{cfg.stage1_preset}`. Stage 2: "
+        + ", ".join(f"{m} `{p}`" for m, p in runs.items())
+        + " (`cgisnet train-place --preset`).",
+        f"- Device: {cfg.device}. Splits evaluated: {', '.join(cfg.splits)}.",
+    ]
+
+
+def _summary(cfg: PipelineConfig, results: dict, report_md: Path, seconds: float) -> None:
+    from cgisnet.retrieval.results import read_results
+
+    first = cfg.splits[0]
+    recalls = {n: read_results(p)["recall_at_k"] for n, p in results[first].items()}
+    figures = [str(p) for p in sorted(report_md.parent.rglob("*.png")) if "thumbs" not in p.parts]
+    log.info(
+        "%s: done in %.0f s. %s Recall@1: %s. Table: %s, figures: %s", cfg.title, seconds,
+        first.capitalize(), ", ".join(f"{n} {100 * r['1']:.1f}%" for n, r in recalls.items()),
+        report_md, ", ".join(figures),
+    )  # fmt: skip
+    if cfg.results_md is not None:
+        log.info("%s: results document %s", cfg.title, cfg.results_md)
+    print(report_md.read_text())
