@@ -10,7 +10,9 @@ them is the cloud's mean, the soft assignment's entropy), then trains the head o
 per epoch at a constant learning rate and after each epoch prints the loss, the share of tuples
 with a non-zero loss and **train-split** Recall@1 with its failures (rescan of the right room,
 right scan but too far, other scene), plus mean descriptor distances within a scan, to rescans
-and to other scenes. One torch thread; seeded.
+and to other scenes. `--probe` first fits linear probes of scan and scene identity on the frozen
+taps (mean-pooled per level), the histogram descriptor and the mean colour. One torch thread;
+seeded.
 """
 
 from __future__ import annotations
@@ -73,6 +75,56 @@ def untrained_stats(task, keys) -> None:
                   flush=True)  # fmt: skip
 
 
+def linear_probe(x: np.ndarray, labels: np.ndarray, held_out: np.ndarray) -> float:
+    """Held-out accuracy of a multinomial logistic regression (L-BFGS, small L2) of `labels`."""
+    classes, y = np.unique(labels, return_inverse=True)
+    mu, sd = x[~held_out].mean(0), x[~held_out].std(0) + 1e-6
+    xt, yt = torch.tensor((x - mu) / sd, dtype=torch.float32), torch.tensor(y)
+    w = torch.zeros(x.shape[1], len(classes), requires_grad=True)
+    b = torch.zeros(len(classes), requires_grad=True)
+    opt = torch.optim.LBFGS([w, b], max_iter=500, line_search_fn="strong_wolfe")
+    train = torch.tensor(~held_out)
+
+    def closure():
+        opt.zero_grad()
+        loss = torch.nn.functional.cross_entropy(xt[train] @ w + b, yt[train]) + 1e-3 * (w**2).sum()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    pred = (xt @ w + b).argmax(1).numpy()
+    return float((pred[held_out] == y[held_out]).mean())
+
+
+def probe_report(task, keyframes) -> None:
+    """What the frozen taps carry: scan and scene identity, linearly decodable from each level's
+    mean-pooled taps, against the histogram descriptor and the mean colour (half of each scan's
+    keyframes held out)."""
+    from cgisnet.baselines.histogram import HistogramDescriptor
+    from cgisnet.io.cloud import read_cloud_ply
+
+    m = task.data.manifest
+    taps = [task.cache.taps([kf.id])[0] for kf in keyframes]
+    clouds = [read_cloud_ply(m.cloud_path(kf)) for kf in keyframes]
+    scans = np.array([kf.scan for kf in keyframes])
+    scenes = np.array([kf.scene for kf in keyframes])
+    held_out = np.zeros(len(keyframes), bool)
+    rng = np.random.default_rng(0)
+    for s in np.unique(scans):
+        idx = np.flatnonzero(scans == s)
+        held_out[rng.permutation(idx)[: len(idx) // 2]] = True
+    inputs = {f"level {lvl} mean tap": np.stack([t[lvl].mean(0).numpy() for t in taps])
+              for lvl in task.net.head.cfg.levels}  # fmt: skip
+    inputs["all levels"] = np.concatenate(list(inputs.values()), axis=1)
+    inputs["histogram descriptor"] = HistogramDescriptor().describe(clouds)
+    inputs["mean colour (3 numbers)"] = np.stack([c.rgb.mean(0) for c in clouds])
+    print(f"linear probe, held-out accuracy (chance: scan {1 / len(np.unique(scans)):.2f}, "
+          f"scene {1 / len(np.unique(scenes)):.2f}):")  # fmt: skip
+    for name, x in inputs.items():
+        print(f"  {name} ({x.shape[1]}): scan {linear_probe(x, scans, held_out):.2f}, "
+              f"scene {linear_probe(x, scenes, held_out):.2f}", flush=True)  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dataset", type=Path, required=True)
@@ -85,6 +137,7 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--weight-decay", type=float, default=0.0)
     ap.add_argument("--tuples-per-step", type=int, default=4)
+    ap.add_argument("--probe", action="store_true", help="also run the linear probes")
     args = ap.parse_args()
     torch.set_num_threads(1)
     cfg = PRESETS[args.preset]
@@ -96,6 +149,8 @@ def main() -> None:
     task.setup(torch.device("cpu"), Distributed(), None)
     keyframes = task.data.manifest.split_keyframes("train")
     untrained_stats(task, task.data.sampler.keys)
+    if args.probe:
+        probe_report(task, keyframes)
     report("untrained", task, keyframes)
     head, sampler = task.net.head, task.data.sampler
     opt = torch.optim.Adam(head.parameters(), lr=args.lr, weight_decay=args.weight_decay)

@@ -148,13 +148,15 @@ _DEMO = replace(
     optimiser=AdamConfig(lr=1e-3),
     tuples_per_step=4,
     max_tuples_per_epoch=128,
-    loop=LoopConfig(epochs=16),
+    cache=CacheConfig(variants=2),
+    loop=LoopConfig(epochs=6),
 )
 
 _BENCH = replace(
     _DEMO,
     name="CGiS-Net (bench)",
     max_tuples_per_epoch=None,  # every anchor once per epoch, as the official sampler
+    cache=CacheConfig(variants=4),
     optimiser=AdamConfig(lr=1e-3, lr_decay=0.9),
     loop=LoopConfig(epochs=6),
 )
@@ -184,7 +186,7 @@ PRESETS: dict[str, PlaceConfig] = {
         cache=CacheConfig(enabled=False),
         input=InputConfig(max_points=2000),
         max_tuples_per_epoch=64,
-        loop=LoopConfig(epochs=2),
+        loop=LoopConfig(epochs=1),
     ),
     "bench": _BENCH,
     "bench_no_semantics": replace(

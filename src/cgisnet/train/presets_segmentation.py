@@ -7,7 +7,7 @@
 | `bench` | `models.config.PRESETS["small"]` | `cgisnet bench`: `small` trained longer (20 epochs, LR × 0.95 per epoch) |
 
 The learning rate, momentum, weight decay and clipping of `small` are the paper's (they learn on
-the synthetic world); only the schedule (12 epochs of 50 steps, LR × 0.9 per epoch), batch (≈ 4
+the synthetic world); only the schedule (8 epochs of 50 steps, LR × 0.9 per epoch), batch (≈ 4
 clouds), point cap (3,000) and CPU use (1 torch thread + 2 loader workers: 2 cores) are scaled.
 Stage 1 without colour: `--set input.use_colour=false` (the network then takes [1]).
 """
@@ -98,7 +98,7 @@ PRESETS: dict[str, SegmentationConfig] = {
         input=InputConfig(max_points=3000),
         optimiser=SGDConfig(lr_decay_per_epoch=0.9),
         batches=SegmentationBatchConfig(epoch_steps=50, batch_num=4.0, calibration_clouds=60),
-        loop=LoopConfig(epochs=12, checkpoint_every=0, num_workers=2, num_threads=1),
+        loop=LoopConfig(epochs=8, checkpoint_every=0, num_workers=2, num_threads=1),
     ),
     "bench": SegmentationConfig(
         name="stage 1 (bench)",
