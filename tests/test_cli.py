@@ -51,3 +51,20 @@ def test_import_pins_reproducible_cpu_kernels():
         capture_output=True, text=True,
     )  # fmt: skip
     assert chosen.stdout.split()[0] == "DEFAULT"  # the user's choice wins
+
+
+def test_thread_policy_one_torch_thread_unless_asked(tmp_path):
+    import torch
+
+    before = torch.get_num_threads()
+    try:
+        missing = ["evaluate", "--dataset", str(tmp_path / "none"), "--split", "test",
+                   "--method", "random", "--out", str(tmp_path / "r.json")]  # fmt: skip
+        assert main(missing) == 1  # the command fails on its input, after the policy applied
+        assert torch.get_num_threads() == 1
+        assert main(["--threads", "2", *missing]) == 1
+        assert torch.get_num_threads() == 2
+        with pytest.raises(SystemExit):
+            main(["--threads", "0", *missing])
+    finally:
+        torch.set_num_threads(before)

@@ -44,6 +44,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         prog="cgisnet", description="Indoor place recognition from RGB point clouds (CGiS-Net)."
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument(
+        "--threads", type=int, default=DEFAULT_THREADS, metavar="N",
+        help=f"torch CPU threads outside the training loops (default {DEFAULT_THREADS}; "
+        "training uses its config's loop.num_threads)",
+    )  # fmt: skip
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
@@ -53,8 +58,21 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+DEFAULT_THREADS = 1
+"""The CPU thread policy: one torch thread unless asked for more. Several OpenMP threads spin and
+wait for each other, so beside one other busy process a 2-thread step ran 20-50x slower on a
+2-core machine, while one thread keeps a step within 2x (benchmarks/bench_threads.py)."""
+
+
 def _chosen_command(argv: list[str]) -> str | None:
-    return next((a for a in argv if not a.startswith("-")), None)
+    """The first word that is neither an option nor the value of `--threads`."""
+    words = iter(argv)
+    for word in words:
+        if word == "--threads":
+            next(words, None)
+        elif not word.startswith("-"):
+            return word
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,6 +87,11 @@ def main(argv: list[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
     )
     logging.getLogger("faiss.loader").setLevel(logging.WARNING)  # "Loading faiss with AVX2…"
+    if args.threads < 1:
+        parser.error(f"--threads must be >= 1, got {args.threads}")
+    import torch
+
+    torch.set_num_threads(args.threads)
     try:
         return int(importlib.import_module(args._module).run(args) or 0)
     except CgisnetError as exc:  # the user's input, config or paths: one line, not a traceback
