@@ -104,6 +104,16 @@ def test_rerun_skips_finished_scans_unless_overwrite(tmp_path):
     assert marker.stat().st_mtime_ns != first and _files(tmp_path) == before
 
 
+def test_rerun_leaves_every_file_untouched(tmp_path):
+    """A finished world generated again keeps every file's bytes and mtime: the builder
+    fingerprints its inputs by mtime, so a rewritten label table rebuilt every scan (bench)."""
+    cfg = tiny_config(scenes=1, scans_per_scene=1)
+    generate_world(cfg, tmp_path)
+    stamps = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
+    generate_world(cfg, tmp_path)
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()} == stamps
+
+
 def test_cli_generates_a_world(tmp_path):
     out = tmp_path / "w"
     rc = cli_main([

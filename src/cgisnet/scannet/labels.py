@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.io.atomic import atomic_write_text
 from cgisnet.io.errors import FormatError
+from cgisnet.io.jsonio import write_if_changed
 from cgisnet.io.labels import (
     BENCHMARK_CLASS_NAMES,
     BENCHMARK_NYU40_IDS,
@@ -167,7 +167,8 @@ def write_label_map(tsv_path: str | Path, rows: Sequence[LabelRow]) -> None:
             if "\t" in v or "\n" in v:
                 raise ValueError(f"label map values may not contain tabs or newlines: {v!r}")
         out.append("\t".join(values.get(c, "") for c in TSV_COLUMNS))
-    atomic_write_text(tsv_path, "\n".join(out) + "\n")
+    # unchanged bytes keep the file (and its mtime): a re-run must not look like new input
+    write_if_changed(tsv_path, ("\n".join(out) + "\n").encode())
 
 
 def vertex_nyu40(

@@ -6,8 +6,8 @@ import re
 from collections.abc import Iterable
 from pathlib import Path
 
-from cgisnet.io.atomic import atomic_write_text
 from cgisnet.io.errors import FormatError
+from cgisnet.io.jsonio import write_if_changed
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 
@@ -51,7 +51,7 @@ def write_split(path: str | Path, scan_ids: Iterable[str]) -> None:
     for name in ids:
         if not name or any(ch.isspace() for ch in name):
             raise ValueError(f"scan ids may not be empty or contain whitespace: {name!r}")
-    atomic_write_text(path, "".join(f"{name}\n" for name in ids))
+    write_if_changed(path, "".join(f"{name}\n" for name in ids).encode())  # keeps the mtime
 
 
 def find_split_files(root: str | Path) -> dict[str, Path]:

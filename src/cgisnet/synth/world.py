@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from cgisnet.io.atomic import atomic_write_text
+from cgisnet.io.jsonio import write_if_changed
 from cgisnet.scannet import SPLITS, LabelRow, split_file_name, write_label_map, write_split
 from cgisnet.synth.capture import (
     IN_PROGRESS,
@@ -183,7 +183,9 @@ def generate_world(cfg: SynthConfig, out_dir: str | Path, overwrite: bool = Fals
             for p in plans
         ],
     }
-    atomic_write_text(root / "world.json", json.dumps(world, indent=1, sort_keys=True) + "\n")
+    write_if_changed(
+        root / "world.json", (json.dumps(world, indent=1, sort_keys=True) + "\n").encode()
+    )
     elapsed = time.perf_counter() - start
     per_split = {sp: sum(1 for s in stats if s["split"] == sp) for sp in SPLITS}
     log.info(

@@ -10,7 +10,7 @@ item 9). Presets are data; every variant derives from `default` with `dataclasse
 | `fixed_density` | 4,096 points, no colour (as PointNetVLAD / MinkLoc3D inputs) | yes (no colour) |
 | `demo` | small CPU run on the synthetic world (`cgisnet demo`): 2 rescan negatives, no size quota | yes (stage-1 demo) |
 | `demo_no_semantics` | the no-semantics variant at demo size | no |
-| `bench` | `cgisnet bench`: the demo's rules, every anchor once per epoch, 6 epochs, LR × 0.9 | yes (stage-1 bench) |
+| `bench` | `cgisnet bench`: the demo's rules, every anchor once per epoch, 4 epochs, LR × 0.9 | yes (stage-1 bench) |
 | `bench_no_semantics`, `bench_no_colour`, `bench_no_geometry`, `bench_fixed_density` | the variants at bench size | as their paper presets |
 
 Every preset starts NetVLAD's clusters from k-means of the training points (`head_init`); the
@@ -158,7 +158,7 @@ _BENCH = replace(
     max_tuples_per_epoch=None,  # every anchor once per epoch, as the official sampler
     cache=CacheConfig(variants=4),
     optimiser=AdamConfig(lr=1e-3, lr_decay=0.9),
-    loop=LoopConfig(epochs=6),
+    loop=LoopConfig(epochs=4),
 )
 
 
