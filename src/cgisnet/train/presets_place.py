@@ -174,30 +174,23 @@ def _ablations(base: PlaceConfig, label: str) -> dict[str, PlaceConfig]:
     }  # fmt: skip
 
 
+def _small_no_semantics(base: PlaceConfig, label: str, tuples: int, epochs: int) -> PlaceConfig:
+    """ "w/o semantics" at CPU size: the `small` encoder trained from scratch on ≤ 2,000 points
+    (uncached, so every step runs the encoder: far fewer tuples than `base`)."""
+    return replace(base, name=f"CGiS-Net ({label}, w/o semantics)",
+                   encoder=EncoderConfig(train=True, preset="small"), cache=CacheConfig(enabled=False),
+                   input=InputConfig(max_points=2000), max_tuples_per_epoch=tuples,
+                   loop=LoopConfig(epochs=epochs))  # fmt: skip
+
+
 PRESETS: dict[str, PlaceConfig] = {
     "default": _DEFAULT,
     **_ablations(_DEFAULT, ""),
     "no_semantics": replace(_DEFAULT, name="CGiS-Net (w/o semantics)", **_NO_TRAINED_ENCODER),
     "demo": _DEMO,
-    "demo_no_semantics": replace(
-        _DEMO,
-        name="CGiS-Net (demo, w/o semantics)",
-        encoder=EncoderConfig(train=True, preset="small"),
-        cache=CacheConfig(enabled=False),
-        input=InputConfig(max_points=2000),
-        max_tuples_per_epoch=64,
-        loop=LoopConfig(epochs=1),
-    ),
+    "demo_no_semantics": _small_no_semantics(_DEMO, "demo", tuples=64, epochs=1),
     "bench": _BENCH,
-    "bench_no_semantics": replace(
-        _BENCH,
-        name="CGiS-Net (bench, w/o semantics)",
-        encoder=EncoderConfig(train=True, preset="small"),
-        cache=CacheConfig(enabled=False),
-        input=InputConfig(max_points=2000),
-        max_tuples_per_epoch=128,
-        loop=LoopConfig(epochs=2),
-    ),
+    "bench_no_semantics": _small_no_semantics(_BENCH, "bench", tuples=128, epochs=2),
     **{f"bench_{k}": v for k, v in _ablations(_BENCH, "bench, ").items()},
 }
 """Named stage-2 configurations."""
