@@ -59,9 +59,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 DEFAULT_THREADS = 1
-"""The CPU thread policy: one torch thread unless asked for more. Several OpenMP threads spin and
-wait for each other, so beside one other busy process a 2-thread step ran 20-50x slower on a
-2-core machine, while one thread keeps a step within 2x (benchmarks/bench_threads.py)."""
+"""The CPU thread policy: one torch thread unless asked for more. OpenMP threads wait for each
+other, so beside one other busy process a 2-thread stage-2 step was measured 20-50x slower on a
+2-core machine (#15); one thread only shares a core. `benchmarks/bench_threads.py` times both."""
 
 
 def _chosen_command(argv: list[str]) -> str | None:
