@@ -60,8 +60,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 DEFAULT_THREADS = 1
 """The CPU thread policy: one torch thread unless asked for more. OpenMP threads wait for each
-other, so beside one other busy process a 2-thread stage-2 step was measured 20-50x slower on a
-2-core machine (#15); one thread only shares a core. `benchmarks/bench_threads.py` times both."""
+other: beside one busy process a 2-thread stage-2 epoch ran 13x slower on 2 cores, a 1-thread one
+0.98x (`benchmarks/bench_threads.py`, docs/benchmarks.md)."""
 
 
 def _chosen_command(argv: list[str]) -> str | None:
