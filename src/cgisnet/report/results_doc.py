@@ -8,12 +8,13 @@ every step; and a reading of the numbers, stated as measured.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from cgisnet.io.atomic import atomic_write_text
+from cgisnet.io.layout import RunLayout
 from cgisnet.retrieval.results import read_results, top1_failures
+from cgisnet.train.records import MetricsLog
 
 KS = (1, 2, 3, 5, 10)
 """Ranks of the recall tables."""
@@ -45,13 +46,6 @@ def failure_table(results: Mapping[str, dict]) -> str:
         lines.append(f"| {r['method']} | {total} | {f['other_scene']} | {f['rescan']} | "
                      f"{f['too_far']} |")  # fmt: skip
     return "\n".join(lines)
-
-
-def read_metrics(run: Path) -> list[dict]:
-    path = run / "metrics.jsonl"
-    if not path.is_file():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
 def plot_learning_curves(runs: Mapping[str, list[dict]], out_png: Path) -> Path:
@@ -122,7 +116,7 @@ def write_results_doc(
 ) -> Path:
     """Write the document to `path` (figures into `path.parent/images`); returns `path`."""
     results = {s: {m: read_results(p) for m, p in ms.items()} for s, ms in result_paths.items()}
-    curves = {m: read_metrics(d) for m, d in run_dirs.items()}
+    curves = {m: MetricsLog(RunLayout(d).metrics).read() for m, d in run_dirs.items()}
     png = plot_learning_curves(curves, path.parent / "images" / "bench_curves.png")
     parts = ["# Results of `cgisnet bench`", "",
              "Written by `cgisnet bench`; every number below is from that run.", "", *about, ""]  # fmt: skip

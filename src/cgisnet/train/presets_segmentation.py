@@ -90,23 +90,23 @@ class SegmentationConfig:
         return replace(self.network, in_features_dim=self.input.in_features_dim)
 
 
+_SMALL = SegmentationConfig(
+    name="stage 1 (small)",
+    network=NETWORKS["small"],
+    input=InputConfig(max_points=3000),
+    optimiser=SGDConfig(lr_decay_per_epoch=0.9),
+    batches=SegmentationBatchConfig(epoch_steps=50, batch_num=4.0, calibration_clouds=60),
+    loop=LoopConfig(epochs=8, checkpoint_every=0, num_workers=2, num_threads=1),
+)
+
 PRESETS: dict[str, SegmentationConfig] = {
     "paper": SegmentationConfig(network=NETWORKS["paper"]),
-    "small": SegmentationConfig(
-        name="stage 1 (small)",
-        network=NETWORKS["small"],
-        input=InputConfig(max_points=3000),
-        optimiser=SGDConfig(lr_decay_per_epoch=0.9),
-        batches=SegmentationBatchConfig(epoch_steps=50, batch_num=4.0, calibration_clouds=60),
-        loop=LoopConfig(epochs=8, checkpoint_every=0, num_workers=2, num_threads=1),
-    ),
-    "bench": SegmentationConfig(
+    "small": _SMALL,
+    "bench": replace(
+        _SMALL,
         name="stage 1 (bench)",
-        network=NETWORKS["small"],
-        input=InputConfig(max_points=3000),
         optimiser=SGDConfig(lr_decay_per_epoch=0.95),
-        batches=SegmentationBatchConfig(epoch_steps=50, batch_num=4.0, calibration_clouds=60),
-        loop=LoopConfig(epochs=20, checkpoint_every=0, num_workers=2, num_threads=1),
+        loop=replace(_SMALL.loop, epochs=20),
     ),
 }
 """Named stage-1 configurations."""
