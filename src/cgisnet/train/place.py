@@ -132,7 +132,7 @@ class PlaceTask:
         )
         if cfg.cache.enabled:
             self._prepare_cache()
-        if cfg.head_init.clusters == "kmeans":
+        if cfg.head_init.clusters == "kmeans" and resumed is None:  # a resumed run loads its head
             self._init_clusters()
         self.model: torch.nn.Module = trainable
         if dist.enabled:
@@ -171,7 +171,7 @@ class PlaceTask:
     def _init_clusters(self) -> None:
         """NetVLAD's clusters from k-means of the projected points of evenly spaced training
         keyframes (their evaluation inputs; from the cache when there is one). Deterministic, so
-        every DDP rank gets the same head; a resumed run then loads its trained weights."""
+        every DDP rank gets the same head; skipped on resume (the checkpoint holds the head)."""
         init, keys = self.cfg.head_init, self.data.sampler.keys
         picks = np.linspace(0, len(keys) - 1, min(init.sample_clouds, len(keys))).astype(int)
         chosen = [keys[i] for i in dict.fromkeys(picks.tolist())]
