@@ -3,7 +3,8 @@
 File: binary little-endian, x y z float32, red green blue uint8, label int32, with the camera-frame
 centroid that was subtracted recorded as a header comment (`comment centroid_camera <x> <y> <z>`),
 so the un-meaned cloud is recoverable from the file alone. The reader also accepts the authors'
-release files (numpy type names, label property `class`) and clouds without labels.
+release files (numpy type names, label property `class`) and clouds without labels; it refuses a
+point with a NaN or infinite coordinate (FormatError naming the file, row and property).
 """
 
 from __future__ import annotations
@@ -79,7 +80,10 @@ def read_cloud_ply(path: str | Path) -> Cloud:
     """Read a cloud PLY written by `write_cloud_ply` or by the authors' generator."""
     path = Path(path)
     ply = read_ply(path)
-    vertex = vertex_table(path, ply, ("x", "y", "z", "red", "green", "blue"))
+    # A NaN or infinite point is refused here, naming the file: downstream (a query, a batch) it
+    # would fail far from it.
+    required = ("x", "y", "z", "red", "green", "blue")
+    vertex = vertex_table(path, ply, required, finite=("x", "y", "z"))
     names = vertex.dtype.names or ()
     xyz = np.stack([vertex[k] for k in ("x", "y", "z")], axis=1).astype(np.float32)
     rgb = np.stack([vertex[k] for k in ("red", "green", "blue")], axis=1).astype(np.uint8)

@@ -1,7 +1,8 @@
 """The one PLY reader and writer of the project (keyframe clouds, ScanNet meshes).
 
-Reading goes through `plyfile` (binary or ASCII, any property order); any malformed content becomes
-a `FormatError` naming the file. Writing builds a binary little-endian file with numpy in one go
+Reading goes through `plyfile` (binary or ASCII, any property order) after `ply_header` has checked
+the header against the file; any malformed content becomes a `FormatError` naming the file and,
+where known, the element, row and property. Writing builds a binary little-endian file with numpy in one go
 (plyfile serialises list properties one record at a time in Python, far too slow for a
 million-face mesh) and emits standard PLY type names (`float`, `uchar`, `int` …) so any viewer
 opens it.
@@ -9,14 +10,16 @@ opens it.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from plyfile import PlyData, PlyElementParseError, PlyParseError
+from plyfile import PlyData, PlyElementParseError, PlyHeaderParseError, PlyParseError
 
 from cgisnet.io.atomic import atomic_write_bytes
 from cgisnet.io.errors import FormatError, MissingInputError
+from cgisnet.io.ply_header import PlyHeader, check_counts, first_bad_ascii_value, scan_header
 
 PLY_TYPES = {
     "|i1": "char",
@@ -56,23 +59,69 @@ _PARSE_ERRORS = (
 
 
 def read_ply(path: str | Path) -> PlyData:
-    """Parse a PLY file (triangle faces memory-mapped when every face is a triangle)."""
+    """Parse a PLY file (triangle faces memory-mapped when every face is a triangle).
+
+    The header is checked first (`ply_header`): an unknown property type or an element count the
+    file cannot hold is refused before plyfile allocates anything. A binary file must end where
+    its last element ends. Every failure is a FormatError naming the file and, where known, the
+    element, row and property."""
     path = Path(path)
     if not path.is_file():
         raise MissingInputError(f"PLY file not found: {path}")
+    header = scan_header(path)
+    if header is not None:
+        check_counts(path, header)
     try:
+        return _parse(path)
+    except _PARSE_ERRORS as e:
+        raise _parse_error(path, e, header) from e
+
+
+def _parse(path: Path) -> PlyData:
+    with open(path, "rb") as f:
         try:
-            return PlyData.read(str(path), known_list_len={"face": {"vertex_indices": 3}})
+            ply = PlyData.read(f, known_list_len={"face": {"vertex_indices": 3}})
         except PlyElementParseError as e:
             if "unexpected list length" not in str(e):
                 raise
-            return PlyData.read(str(path), mmap=False)  # polygons that are not all triangles
-    except _PARSE_ERRORS as e:
-        raise FormatError(path, "PLY", "a well-formed PLY file", f"{type(e).__name__}: {e}") from e
+            f.seek(0)
+            ply = PlyData.read(f, mmap=False)  # polygons that are not all triangles
+        if not ply.text:  # plyfile stops after the last element: the rest would go unread
+            end, size = f.tell(), os.fstat(f.fileno()).st_size
+            if end != size:
+                raise FormatError(
+                    path,
+                    "end of data",
+                    f"the file to end at byte {end}",
+                    f"{size - end} more bytes",
+                )
+    return ply
 
 
-def vertex_table(path: str | Path, ply: PlyData, required: Sequence[str]) -> np.ndarray:
-    """The vertex element's structured array, with the `required` properties checked."""
+def _parse_error(path: Path, e: BaseException, header: PlyHeader | None) -> FormatError:
+    """The FormatError for a failure inside plyfile, naming what is known of the place."""
+    if isinstance(e, FormatError):
+        return e
+    if isinstance(e, PlyElementParseError):
+        where = "data" if e.element is None else f"element {e.element.name}"
+        if e.row is not None:
+            where += f" row {e.row}"
+        if e.prop is not None:
+            where += f" property {e.prop.name}"
+        return FormatError(path, where, "well-formed values", e.message)
+    if isinstance(e, OverflowError) and (bad := first_bad_ascii_value(path, header)):
+        return FormatError(path, *bad)
+    field = "PLY header" if isinstance(e, PlyHeaderParseError) else "PLY"
+    return FormatError(path, field, "a well-formed PLY file", f"{type(e).__name__}: {e}")
+
+
+def vertex_table(
+    path: str | Path, ply: PlyData, required: Sequence[str], finite: Sequence[str] = ()
+) -> np.ndarray:
+    """The vertex element's structured array, with the `required` properties checked, and the
+    float properties named in `finite` holding only finite numbers (a NaN, or an ASCII 1e400 read
+    as inf, would otherwise surface far from the file). Meshes leave `finite` empty: the builder
+    drops and counts non-finite vertices itself."""
     names = [e.name for e in ply.elements]
     if "vertex" not in names:
         raise FormatError(path, "element vertex", "a vertex element", f"elements {names}")
@@ -81,6 +130,17 @@ def vertex_table(path: str | Path, ply: PlyData, required: Sequence[str]) -> np.
     for prop in required:
         if prop not in have:
             raise FormatError(path, f"vertex property {prop}", "present", f"properties {have}")
+    for prop in finite:
+        if prop in have and np.issubdtype(data.dtype[prop], np.floating):
+            bad = np.flatnonzero(~np.isfinite(data[prop]))
+            if len(bad):
+                row = int(bad[0])
+                raise FormatError(
+                    path,
+                    f"element vertex row {row} property {prop}",
+                    "a finite number",
+                    f"{data[prop][row]} (in {len(bad)} of {len(data)} rows)",
+                )
     return data
 
 

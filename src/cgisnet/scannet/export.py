@@ -41,10 +41,16 @@ def write_matrix_txt(path: str | Path, matrix: np.ndarray) -> None:
 def read_matrix_txt(path: str | Path, shape: tuple[int, int] = (4, 4)) -> np.ndarray:
     """A whitespace-separated text matrix of the given shape, float64 (non-finite values kept)."""
     path = Path(path)
+    expected = f"{shape[0]}x{shape[1]} numbers"
     try:
-        m = np.loadtxt(path, dtype=np.float64, ndmin=2)
-    except ValueError as e:
-        raise FormatError(path, "matrix", f"{shape[0]}x{shape[1]} numbers", str(e)) from e
+        text = path.read_text(encoding="ascii")
+        if not text.strip():  # said here: numpy would only warn and return an empty array
+            raise FormatError(path, "matrix", expected, "an empty file")
+        m = np.loadtxt(io.StringIO(text), dtype=np.float64, ndmin=2)
+    except ValueError as e:  # UnicodeDecodeError included
+        if isinstance(e, FormatError):
+            raise
+        raise FormatError(path, "matrix", expected, str(e)) from e
     if m.shape != shape:
         raise FormatError(
             path, "matrix shape", f"{shape[0]}x{shape[1]}", f"{m.shape[0]}x{m.shape[1]}"

@@ -2,7 +2,11 @@
 
 Frames come from the SensReader export (color/ depth/ pose/) when the folder has one, else from the
 `.sens` file; both give the same frames (export_sens copies the JPEG bytes and writes poses in full
-precision). A frame whose pose is not finite (ScanNet's -inf for lost tracking) has `valid=False`.
+precision). A frame whose pose is not finite (ScanNet's -inf for lost tracking) or not rigid has
+`valid=False`; so has a frame whose pose file cannot be read (garbage, empty, not 4 × 4): its pose
+is NaN, it is logged and listed in `unreadable_poses`, and the builder skips it as an invalid pose.
+Images must have the size of their camera (`cameras`): a frame whose depth or colour image does not
+is a FormatError naming the image, which `frames(skip_corrupt=True)` skips and records.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import numpy as np
 from cgisnet.geometry import Intrinsics, is_valid_pose
 from cgisnet.io.errors import FormatError
 from cgisnet.scannet import export
+from cgisnet.scannet.cameras import check_image_size, export_camera, sens_cameras
 from cgisnet.scannet.info import ScanInfo, read_info
 from cgisnet.scannet.labels import LabelMap, find_label_map, load_label_map
 from cgisnet.scannet.reconstruction import Reconstruction, ScanFiles, load_reconstruction
@@ -66,6 +71,8 @@ class Scan:
         self._label_map_arg = label_map
         self.skipped_frames: list[tuple[int, str]] = []
         """(frame, reason) for each frame `frames(skip_corrupt=True)` left out."""
+        self.unreadable_poses: dict[int, str] = {}
+        """Frame → why its pose file could not be read (the frame is invalid, like lost tracking)."""
         self._export_ids = (
             export.export_frame_ids(self.scan_dir) if export.has_export(self.scan_dir) else []
         )
@@ -107,39 +114,21 @@ class Scan:
             return info_from_header(self._reader.header, len(self._reader), self.sens_path)
         color, depth = export.read_intrinsics(self.scan_dir)
         n = len(self._export_ids)
-        return ScanInfo(
-            color.width,
-            color.height,
-            depth.width,
-            depth.height,
-            color,
-            depth,
-            num_color_frames=n,
-            num_depth_frames=n,
-        )
+        sizes = (color.width, color.height, depth.width, depth.height)
+        return ScanInfo(*sizes, color, depth, num_color_frames=n, num_depth_frames=n)
 
     @cached_property
     def _cameras(self) -> tuple[Intrinsics, Intrinsics]:
-        if self.source != "export":
-            return self.info.color_intrinsics, self.info.depth_intrinsics
-        color, depth = export.read_intrinsics(self.scan_dir)
-        # An export may hold resized images (SensReader's image_size): scale the cameras to them.
-        first = self._export_ids[0]
-        cw, ch = export.image_size(export.frame_path(self.scan_dir, export.COLOR_DIR, first))
-        dw, dh = export.image_size(export.frame_path(self.scan_dir, export.DEPTH_DIR, first))
-        if (cw, ch) != (color.width, color.height):
-            log.info(
-                "%s: colour images are %dx%d, camera %dx%d: scaling",
-                self.scan_id,
-                cw,
-                ch,
-                color.width,
-                color.height,
+        if self.source == "export":  # images may be resized (SensReader's image_size)
+            color, depth = export.read_intrinsics(self.scan_dir)
+            return (
+                export_camera(self.scan_dir, export.COLOR_DIR, color, self._export_ids),
+                export_camera(self.scan_dir, export.DEPTH_DIR, depth, self._export_ids),
             )
-            color = color.scaled(cw, ch)
-        if (dw, dh) != (depth.width, depth.height):
-            depth = depth.scaled(dw, dh)
-        return color, depth
+        info = self.info
+        if self.source == "sens":  # the info file's cameras at the size of the .sens images
+            return sens_cameras(info, self._reader.header, self.info_path)
+        return info.color_intrinsics, info.depth_intrinsics
 
     @property
     def color_intrinsics(self) -> Intrinsics:
@@ -184,51 +173,67 @@ class Scan:
         """Camera-to-world pose of frame i, float64 (4, 4) (may be non-finite: check validity)."""
         i = self._check_id(i)
         if self.source == "export":
-            return export.read_pose(self.scan_dir, i)
+            return self._export_pose(i)
         return self._sens_poses[i].copy()
+
+    def _export_pose(self, i: int) -> np.ndarray:
+        """`pose/<i>.txt`; a file that cannot be read as a 4 × 4 matrix gives a NaN pose (the frame
+        is then invalid, counted with lost tracking) instead of failing the whole scan."""
+        try:
+            return export.read_pose(self.scan_dir, i)
+        except (FormatError, OSError) as e:
+            if i not in self.unreadable_poses:
+                log.warning("%s: frame %d skipped as an invalid pose: %s", self.scan_id, i, e)
+                self.unreadable_poses[i] = str(e)
+            return np.full((4, 4), np.nan)
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """(frame ids int64 (n,), poses float64 (n, 4, 4)) of all frames, without decoding images."""
         ids = np.asarray(self.frame_ids(), np.int64)
         if self.source == "export":
             poses = (
-                np.stack([export.read_pose(self.scan_dir, int(i)) for i in ids])
+                np.stack([self._export_pose(int(i)) for i in ids])
                 if len(ids)
                 else np.zeros((0, 4, 4))
             )
             return ids, poses
         return ids, self._sens_poses.copy()
 
-    def _checked(self, color: np.ndarray, depth: np.ndarray, where: tuple[Path, str]) -> None:
-        """Images must match the cameras (FormatError naming the file and frame otherwise)."""
-        c, d = self.color_intrinsics, self.depth_intrinsics
-        if color.shape[:2] != (c.height, c.width):
-            raise FormatError(
-                where[0],
-                f"{where[1]} colour",
-                f"{c.width}x{c.height} pixels",
-                f"{color.shape[1]}x{color.shape[0]}",
-            )
-        if depth.shape != (d.height, d.width):
-            raise FormatError(
-                where[0],
-                f"{where[1]} depth",
-                f"{d.width}x{d.height} pixels",
-                f"{depth.shape[1]}x{depth.shape[0]}",
-            )
+    def depth_mm(self, i: int) -> np.ndarray:
+        """Depth of frame i alone, uint16 (H, W) millimetres, checked against the depth camera
+        (a FormatError naming the image otherwise); no colour is decoded."""
+        i = self._check_id(i)
+        if self.source == "export":
+            return self._export_depth(i)
+        return self._sens_depth(self._reader.frame(i))
+
+    def _export_depth(self, i: int) -> np.ndarray:
+        depth = export.read_depth_mm(self.scan_dir, i)
+        path = export.frame_path(self.scan_dir, export.DEPTH_DIR, i)
+        check_image_size(depth, self.depth_intrinsics, path, f"frame {i} depth")
+        return depth
+
+    def _sens_depth(self, sens_frame: SensFrame) -> np.ndarray:
+        header = self._reader.header
+        depth = depth_to_mm(sens_frame.depth(header), header.depth_shift)
+        check_image_size(
+            depth, self.depth_intrinsics, self.sens_path, f"frame {sens_frame.index} depth"
+        )
+        return depth
 
     def _frame_from_export(self, i: int) -> Frame:
         color = export.read_color(self.scan_dir, i)
-        depth = export.read_depth_mm(self.scan_dir, i)
-        pose = export.read_pose(self.scan_dir, i)
-        self._checked(color, depth, (self.scan_dir, f"frame {i}"))
+        path = export.frame_path(self.scan_dir, export.COLOR_DIR, i)
+        check_image_size(color, self.color_intrinsics, path, f"frame {i} colour")
+        depth = self._export_depth(i)
+        pose = self._export_pose(i)
         return Frame(i, color, depth, pose, is_valid_pose(pose))
 
     def _frame_from_sens(self, sens_frame: SensFrame) -> Frame:
-        header = self._reader.header
-        color = sens_frame.color(header)
-        depth = depth_to_mm(sens_frame.depth(header), header.depth_shift)
-        self._checked(color, depth, (self.sens_path, f"frame {sens_frame.index}"))
+        color = sens_frame.color(self._reader.header)
+        where = f"frame {sens_frame.index} colour"
+        check_image_size(color, self.color_intrinsics, self.sens_path, where)
+        depth = self._sens_depth(sens_frame)
         pose = sens_frame.pose
         return Frame(sens_frame.index, color, depth, pose, is_valid_pose(pose))
 

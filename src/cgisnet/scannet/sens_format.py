@@ -6,7 +6,11 @@ int32 colour compression (2 = JPEG) | int32 depth compression (1 = zlib uint16)
 uint32 colour width, colour height, depth width, depth height | float32 depth shift | uint64 frames
 per frame: float32[16] camera-to-world | uint64 colour ts, depth ts, colour bytes, depth bytes
            | colour bytes | depth bytes
-IMU block: uint64 count + records (not needed here; a file may end right after the last frame)
+IMU block: uint64 count + 128-byte records (not read here; a file may end right after the last frame)
+
+The header's frame count is checked against the file size (a corrupt count fails at once), and
+whatever follows the last declared frame must be the IMU block or nothing (`is_valid_tail`), so a
+count smaller than the frames present is found instead of dropping the rest.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ U64 = struct.Struct("<Q")
 MATRICES_STRUCT = struct.Struct("<64f")
 HEADER_TAIL_STRUCT = struct.Struct("<ii4IfQ")  # compressions, 4 sizes, depth shift, frame count
 FRAME_HEADER_STRUCT = struct.Struct("<16f4Q")  # pose, colour ts, depth ts, colour size, depth size
+IMU_RECORD_BYTES = 128  # 5 float64 vectors (rotation rate … gravity) + a uint64 timestamp
 
 
 def _eye32() -> np.ndarray:
@@ -170,6 +175,7 @@ def read_header(f, path: Path, file_size: int) -> SensHeader:
         raise FormatError(path, "header image sizes", "positive sizes", f"{cw}x{ch}, {dw}x{dh}")
     if not (np.isfinite(shift) and shift > 0):
         raise FormatError(path, "header depth shift", "a positive number", str(shift))
+    _check_frame_count(path, n, file_size - f.tell())
     return SensHeader(
         version,
         name,
@@ -186,6 +192,33 @@ def read_header(f, path: Path, file_size: int) -> SensHeader:
         float(shift),
         n,
     )
+
+
+def _check_frame_count(path: Path, n: int, bytes_left: int) -> None:
+    """Refuse a frame count the rest of the file cannot hold (each record takes at least its
+    96-byte header), before anything is allocated for it."""
+    most = bytes_left // FRAME_HEADER_STRUCT.size
+    if n > most:
+        raise FormatError(
+            path,
+            "num_frames",
+            f"at most {most} frames ({bytes_left} bytes after the header,"
+            f" {FRAME_HEADER_STRUCT.size} or more per frame)",
+            f"{n} frames in the header",
+        )
+
+
+def is_valid_tail(f, start: int, file_size: int) -> bool:
+    """Whether the bytes from `start` are what may follow the last frame: nothing, or the IMU
+    block (a uint64 count and that many 128-byte records) and nothing after it."""
+    rest = file_size - start
+    if rest == 0:
+        return True
+    if rest < U64.size:
+        return False
+    f.seek(start)
+    (count,) = U64.unpack(f.read(U64.size))
+    return rest == U64.size + count * IMU_RECORD_BYTES
 
 
 def depth_to_mm(depth: np.ndarray, depth_shift: float) -> np.ndarray:

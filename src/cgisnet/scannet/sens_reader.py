@@ -3,7 +3,10 @@
 A `.sens` holds thousands of frames (1–2 GB); this reader never loads the whole file. Iteration
 reads one frame record at a time; `poses()` reads only the 96-byte record headers and seeks over the
 image bytes; `frame(i)` seeks straight to frame i through an offset table it fills in lazily.
-Truncation and corruption raise `FormatError` naming the file, the frame and the field.
+Truncation and corruption raise `FormatError` naming the file, the frame and the field. The frame
+count is checked twice: against the file size when the header is read, and, once the end of the last
+declared frame is known, against what follows it (the IMU block or nothing): a count smaller than
+the frames present is a `FormatError` too, because reading on would drop the rest without a word.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from cgisnet.scannet.sens_format import (
     FRAME_HEADER_STRUCT,
     SensFrame,
     SensHeader,
+    is_valid_tail,
     read_header,
 )
 
@@ -38,6 +42,8 @@ class SensReader:
             self.header: SensHeader = read_header(f, self.path, self._file_size)
             # _offsets[k] = byte offset of frame k's record, known for k < len(_offsets).
             self._offsets: list[int] = [f.tell()]
+            if self.header.num_frames == 0:
+                self._check_tail(f, self._offsets[0])
         self._poses: np.ndarray | None = None
 
     def __len__(self) -> int:
@@ -56,6 +62,13 @@ class SensReader:
         start = f.tell()
         data = f.read(FRAME_HEADER_STRUCT.size)
         if len(data) != FRAME_HEADER_STRUCT.size:
+            if is_valid_tail(f, start, self._file_size):  # the frames ended before the count did
+                raise FormatError(
+                    self.path,
+                    "num_frames",
+                    f"{len(self)} frames (the header's count)",
+                    f"{k} frame records, then the IMU block or the end of the file",
+                )
             raise FormatError(
                 self.path,
                 f"frame {k} record header",
@@ -82,7 +95,42 @@ class SensReader:
             )
         if len(self._offsets) == k + 1:
             self._offsets.append(color_end + n_depth)
+            if k + 1 == len(self):  # the end of the declared frames: check what follows, once
+                here = f.tell()
+                self._check_tail(f, color_end + n_depth)
+                f.seek(here)
         return pose, ts_color, ts_depth, n_color, n_depth
+
+    def _check_tail(self, f, end: int) -> None:
+        """After the last declared frame (at byte `end`) only the IMU block or nothing may follow;
+        anything else means the header counts fewer frames than the file holds."""
+        if is_valid_tail(f, end, self._file_size):
+            return
+        more = self._records_from(f, end)
+        after = f"frame {len(self) - 1}" if len(self) else "the header"
+        what = f"{more} more frame records" if more else "neither frame records nor an IMU block"
+        raise FormatError(
+            self.path,
+            "num_frames",
+            f"{len(self)} frames (the header's count), then the IMU block or the end of the file",
+            f"{self._file_size - end} more bytes after {after} (byte {end}): {what}",
+        )
+
+    def _records_from(self, f, start: int) -> int:
+        """How many whole frame records follow from byte `start` (for the error message)."""
+        count = 0
+        while True:
+            f.seek(start)
+            data = f.read(FRAME_HEADER_STRUCT.size)
+            if len(data) != FRAME_HEADER_STRUCT.size:
+                return count
+            n_color, n_depth = FRAME_HEADER_STRUCT.unpack(data)[-2:]
+            start += FRAME_HEADER_STRUCT.size + n_color + n_depth
+            if start > self._file_size:
+                return count
+            count += 1
+            if is_valid_tail(f, start, self._file_size):
+                return count
 
     def _read_body(self, f, k: int, n: int, what: str) -> bytes:
         data = f.read(n)
@@ -135,19 +183,20 @@ class SensReader:
     def poses(self) -> np.ndarray:
         """All camera-to-world poses, (n, 4, 4) float64, without reading any image bytes."""
         if self._poses is None:
-            poses = np.empty((len(self), 4, 4), np.float64)
+            # Grown record by record: memory follows the records found, never the header's count.
+            poses = []
             with open(self.path, "rb") as f:
                 for k in range(len(self)):
                     self._seek_to(f, k)  # offsets up to k are known: a plain seek
-                    poses[k] = self._record_header(f, k)[0]
-            self._poses = poses
+                    poses.append(self._record_header(f, k)[0])
+            self._poses = np.array(poses, np.float64).reshape(len(poses), 4, 4)
         return self._poses.copy()
 
     def timestamps(self) -> np.ndarray:
         """(n, 2) uint64 colour and depth timestamps, read like `poses()`."""
-        out = np.empty((len(self), 2), np.uint64)
+        out = []
         with open(self.path, "rb") as f:
             for k in range(len(self)):
                 self._seek_to(f, k)
-                out[k] = self._record_header(f, k)[1:3]
-        return out
+                out.append(self._record_header(f, k)[1:3])
+        return np.array(out, np.uint64).reshape(len(out), 2)

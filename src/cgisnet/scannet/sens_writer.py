@@ -150,11 +150,13 @@ def export_sens(sens_path: str | Path, scan_dir: str | Path, frame_step: int = 1
     Files are named by original frame index (gaps when `frame_step` > 1). JPEG colour is copied
     byte for byte (no re-encoding loss); depth is written in millimetres. Also writes
     `intrinsic/*.txt` and, if absent, `<scan>.txt`. A frame whose images do not decode is skipped
-    with a warning and counted; a truncated file raises FormatError. Returns the exported ids.
+    with a warning and counted; a truncated or miscounted file raises FormatError before anything
+    is written. Returns the exported ids.
     """
     if frame_step < 1:
         raise ValueError(f"frame_step must be >= 1, got {frame_step}")
     reader = SensReader(sens_path)
+    reader.poses()  # walks every record header: a truncated or miscounted file fails before writing
     header = reader.header
     scan_dir = Path(scan_dir)
     folder = scan_dir / "intrinsic"
