@@ -21,6 +21,7 @@ from cgisnet.data.inputs import InputPipeline, Sample, regrid, sample_of
 from cgisnet.io.artifacts import SegmentationCloud
 from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.errors import MissingInputError
+from cgisnet.io.labels import benchmark_index
 from cgisnet.io.manifest import Keyframe, Manifest
 
 
@@ -37,6 +38,18 @@ def stage1_clouds(manifest: Manifest, split: str, frames: bool) -> list:
     stored them) or the keyframes only."""
     stored = manifest.segmentation_clouds(split) if frames else None
     return stored if stored is not None else manifest.split_keyframes(split)
+
+
+def first_labelled_cloud(
+    manifest: Manifest, entries: Sequence[Keyframe | SegmentationCloud]
+) -> int | None:
+    """The index of the first stored cloud holding a point with a training label (a ScanNet-20
+    class), None when no cloud does. Clouds are read in order until one does: one read on a
+    labelled build, every cloud only when the answer is None."""
+    for i, entry in enumerate(entries):
+        if (benchmark_index(read_keyframe_cloud(manifest, entry).label) >= 0).any():
+            return i
+    return None
 
 
 class SegmentationClouds(torch.utils.data.Dataset):

@@ -48,6 +48,11 @@ class InputConfig:
     """Mixed with each cloud's key (evaluation) or with (epoch, index) (training) to draw the
     point subset."""
 
+    def __post_init__(self) -> None:
+        # A cap of 0 (or less) would hand the network empty clouds, which fails far from here.
+        if self.max_points is not None and self.max_points < 1:
+            raise ValueError(f"max_points must be >= 1 or null, got {self.max_points}")
+
     @property
     def in_features_dim(self) -> int:
         return 4 if self.use_colour else 1

@@ -131,7 +131,7 @@ class TupleSampler:
         self.scene_of = self.scan_scene[self.scan_of] if len(keys) else np.zeros(0, np.int64)
         self.positives, self.negatives = positives, negatives
         self.num_points = self._point_counts(num_points)
-        self._check_scenes()
+        self._check_scenes(tuples.path)
         has_pos = np.array([len(p) >= cfg.num_positives for p in positives], bool)
         self.anchors = np.flatnonzero(has_pos)
         self.skipped = {"fewer_positives": int((~has_pos).sum())}
@@ -161,11 +161,13 @@ class TupleSampler:
             )
         return np.array([int(num_points[k]) for k in self.keys], np.int64)
 
-    def _check_scenes(self) -> None:
+    def _check_scenes(self, path: object) -> None:
+        """Stage 2 needs negatives from other scenes; `path` (the tuples file) names the split."""
         need = 3 if self.cfg.other_negative == "intended" else 2
         if len(self.scene_names) < need:
             raise InputError(
-                f"the split has {len(self.scene_names)} scene(s); cross-scene negatives"
+                f"{path}: the split has {len(self.scene_names)} scene(s) "
+                f"({', '.join(self.scene_names) or 'none'}); cross-scene negatives"
                 + (" and the intended other negative" if need == 3 else "")
                 + f" need at least {need}"
                 + (" (other_negative='official' needs 2)" if need == 3 else "")

@@ -92,7 +92,25 @@ def config_from_dict(cls: type, data: Any, source: str = "config") -> Any:
     except dacite.DaciteError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     except (ValueError, TypeError) as exc:  # a dataclass's own checks (__post_init__)
-        raise ConfigError(f"{source}: {exc}") from None
+        where = _refusing_section(cls, data)
+        raise ConfigError(f"{source}: {where + ': ' if where else ''}{exc}") from None
+
+
+def _refusing_section(cls: type, data: Mapping, where: str = "") -> str:
+    """The dotted name of the innermost section whose own checks refuse its values ("" = the
+    top level): a nested `__post_init__` does not know where it sits, the user needs to."""
+    hints = _hints(cls)
+    for key, value in data.items():
+        nested = _nested_type(hints[key])
+        if nested is None or not isinstance(value, Mapping):
+            continue
+        try:
+            dacite.from_dict(nested, dict(value), _DACITE)
+        except dacite.DaciteError:
+            continue
+        except (ValueError, TypeError):
+            return _refusing_section(nested, value, f"{where}{key}.") or f"{where}{key}"
+    return ""
 
 
 def parse_value(text: str) -> Any:

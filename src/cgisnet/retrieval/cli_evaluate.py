@@ -48,6 +48,15 @@ def add_method_arguments(parser: argparse.ArgumentParser, required: bool = True)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def check_device(name: str) -> str:
+    """`--device` as given, when it is one the commands can run on (auto, cpu, cuda, cuda:N);
+    torch knows more device types (mps, meta, …) that would fail deep in a run."""
+    kind, _, index = name.partition(":")
+    if name in ("auto", "cpu", "cuda") or (kind == "cuda" and index.isdigit()):
+        return name
+    raise ConfigError(f"--device {name!r}: expected auto, cpu, cuda or cuda:N")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", type=Path, required=True, help="a `cgisnet build` folder")
     parser.add_argument("--split", default="test", help="split to evaluate (default test)")
@@ -82,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     from cgisnet.retrieval.extract import aligned_to, load_descriptors
 
     cfg = config_from_args(args, EvaluateConfig, PRESETS)
+    check_device(args.device)
     if args.method is None and args.descriptors is None:
         raise ConfigError("give --method or --descriptors")
     if args.descriptors is not None:

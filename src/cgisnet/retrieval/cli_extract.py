@@ -11,7 +11,12 @@ from pathlib import Path
 
 from cgisnet.io.config import add_config_arguments, config_from_args
 from cgisnet.io.errors import ConfigError
-from cgisnet.retrieval.cli_evaluate import PRESETS, EvaluateConfig, add_method_arguments
+from cgisnet.retrieval.cli_evaluate import (
+    PRESETS,
+    EvaluateConfig,
+    add_method_arguments,
+    check_device,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from cgisnet.retrieval.extract import extract_split
 
     cfg = config_from_args(args, EvaluateConfig, PRESETS)
+    check_device(args.device)
     if args.all_in_database and args.database is None:
         raise ConfigError("--all-in-database needs --database DIR")
     describer = load_describer(args.method, args.device)

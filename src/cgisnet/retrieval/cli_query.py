@@ -153,10 +153,11 @@ def _crop_config(args: argparse.Namespace) -> BuildConfig:
 
 def run(args: argparse.Namespace) -> int:
     from cgisnet.io.cloud import read_cloud_ply
-    from cgisnet.retrieval.cli_evaluate import PRESETS, EvaluateConfig
+    from cgisnet.retrieval.cli_evaluate import PRESETS, EvaluateConfig, check_device
     from cgisnet.retrieval.recognizer import PlaceRecognizer
 
     cfg = config_from_args(args, EvaluateConfig, PRESETS)
+    check_device(args.device)
     if args.scan is not None and args.frames is None:
         raise ConfigError("--scan needs --frames START:STOP[:STEP]")
     if args.k < 1:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from cgisnet.io.atomic import atomic_open
-from cgisnet.io.errors import FormatError, MissingInputError
+from cgisnet.io.errors import FormatError, MissingInputError, OutputExistsError
 from cgisnet.io.manifest import Keyframe, Manifest
 from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.retrieval.describer import Describer
@@ -55,6 +55,8 @@ def extract_split(
 ) -> Extraction:
     """Describe the split's keyframes into `out` (.npz); with `database`, also save a place
     database of the split's evaluation-database keyframes (every keyframe: `all_in_database`)."""
+    if database is not None:  # before describing: the save at the end would refuse it
+        check_database_target(Path(database))
     manifest = Manifest.read(dataset)
     keyframes = manifest.require_split(split)
     x, seconds = describe_keyframes(
@@ -81,6 +83,21 @@ def extract_split(
         db.save(database)
         size = len(db)
     return Extraction(keys, x, per_cloud, size)
+
+
+def check_database_target(folder: Path) -> None:
+    """Refuse a `--database` folder that saving would refuse to replace: anything there but an
+    empty folder or a place database (a user's folder is never deleted, `io.atomic_folder`)."""
+    from cgisnet.retrieval.database_files import MANIFEST_NAME
+
+    if not folder.exists() and not folder.is_symlink():
+        return
+    if folder.is_dir() and ((folder / MANIFEST_NAME).is_file() or not any(folder.iterdir())):
+        return
+    raise OutputExistsError(
+        f"{folder}: exists and is not a place database folder (no {MANIFEST_NAME}); give "
+        "--database a new or empty folder, or a database to replace"
+    )
 
 
 def database_records(manifest: Manifest, keyframes: Sequence[Keyframe], method: str) -> list[dict]:

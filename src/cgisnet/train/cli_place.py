@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 
 from cgisnet.io.config import add_config_arguments, config_from_args
+from cgisnet.retrieval.cli_evaluate import check_device
 from cgisnet.train.cli_segmentation import add_run_arguments
 from cgisnet.train.presets_place import PRESETS, PlaceConfig
 
@@ -29,6 +30,7 @@ def run(args: argparse.Namespace) -> int:
     from cgisnet.train.place import train_place
 
     cfg = config_from_args(args, PlaceConfig, PRESETS)
+    check_device(args.device)
     train_place(args.dataset, args.out, cfg, args.stage1, args.device, not args.no_resume,
                 not args.quiet)  # fmt: skip
     return 0

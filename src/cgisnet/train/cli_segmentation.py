@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 
 from cgisnet.io.config import add_config_arguments, config_from_args
+from cgisnet.io.errors import ConfigError
+from cgisnet.retrieval.cli_evaluate import check_device
 from cgisnet.train.presets_segmentation import PRESETS, SegmentationConfig
 
 
@@ -34,5 +36,8 @@ def run(args: argparse.Namespace) -> int:
     from cgisnet.train.segmentation import train_segmentation
 
     cfg = config_from_args(args, SegmentationConfig, PRESETS)
+    check_device(args.device)
+    if cfg.loop.epochs < 1:  # stage 1 validates no untrained network: 0 epochs write nothing
+        raise ConfigError(f"loop.epochs must be >= 1 for stage 1, got {cfg.loop.epochs}")
     train_segmentation(args.dataset, args.out, cfg, args.device, not args.no_resume, not args.quiet)
     return 0

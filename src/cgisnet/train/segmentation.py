@@ -23,7 +23,13 @@ import torch
 from tqdm import tqdm
 
 from cgisnet.data.batch import Collate
-from cgisnet.data.clouds import SegmentationClouds, XyzOnly, sizes_after_regrid, stage1_clouds
+from cgisnet.data.clouds import (
+    SegmentationClouds,
+    XyzOnly,
+    first_labelled_cloud,
+    sizes_after_regrid,
+    stage1_clouds,
+)
 from cgisnet.data.inputs import InputPipeline
 from cgisnet.io.config import config_from_dict
 from cgisnet.io.errors import InputError
@@ -87,6 +93,12 @@ class SegmentationTask:
         train = SegmentationClouds(manifest, train_clouds, uncapped)
         if len(train) == 0:
             raise InputError(f"{self.dataset}: split 'train' has no clouds to train on")
+        if first_labelled_cloud(manifest, train_clouds) is None:  # else it "trains" on nothing
+            raise InputError(
+                f"{self.dataset}: no labelled point found in the train split ({len(train)} "
+                "clouds, every point unlabelled or outside the ScanNet-20 classes); stage 1 "
+                "needs scans with semantic labels"
+            )
         sizes = sizes_after_regrid(train, cfg.loop.num_workers)
         if resumed is not None:
             net = config_from_dict(KPConvConfig, resumed["kpconv_config"], "checkpoint")
