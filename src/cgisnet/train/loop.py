@@ -9,10 +9,17 @@ Per epoch e = 1 … `epochs`: `task.train_epoch(e)`, the scheduler steps, `task.
 between redoes the epoch and rewrites the same files. With `validate_untrained` the record of
 epoch 0 is the untrained model's validation.
 
-A run resumes from its `last.pt` and ends with bit-identical weights: everything random in an epoch
-is a pure function of (seed, epoch, …), and the checkpoint holds the weights, optimiser, scheduler,
-global RNG states and the epoch. It refuses to resume with a config that differs in anything but
-the fields that do not change what an epoch computes (`RESUMABLE`, plus the task's own).
+A run resumes from its `last.pt` and ends with bit-identical checkpoints: everything random in an
+epoch is a pure function of (seed, epoch, …) — the stage's own draws by construction, the global
+RNGs because the loop seeds them from (`loop.seed`, epoch) at each epoch boundary
+(`runtime.seed_epoch`) — and the checkpoint holds the weights, optimiser, scheduler, global RNG
+states (as they are after the epoch) and the epoch. So a killed and resumed run writes `last.pt` /
+`best.pt` equal to an uninterrupted run's in every tensor and field but the wall-clock timings of
+the epoch's record (`epoch_s`, and the task's own: `train_seconds`, `train_points_per_s`,
+`val_s`). It refuses to resume with a config that differs in anything but the fields that do not
+change what an epoch computes (`RESUMABLE`, plus the task's own), and a `last.pt` that is not a
+readable checkpoint of this loop (missing or ill-typed fields, weights or optimiser state that do
+not fit the run) is a `FormatError` naming it, never a fresh start over it.
 """
 
 from __future__ import annotations
@@ -29,10 +36,10 @@ import torch
 from tqdm import tqdm
 
 from cgisnet.io.config import config_to_dict
-from cgisnet.io.errors import ConfigError
+from cgisnet.io.errors import CgisnetError, ConfigError, FormatError
 from cgisnet.io.jsonio import write_json
 from cgisnet.io.layout import RunLayout
-from cgisnet.models.checkpoint import load_checkpoint, save_checkpoint
+from cgisnet.models.checkpoint import kpconv_config_of, load_checkpoint, save_checkpoint
 from cgisnet.models.device import resolve_device
 from cgisnet.train.records import MetricsLog, plot_curves
 from cgisnet.train.runtime import (
@@ -40,6 +47,7 @@ from cgisnet.train.runtime import (
     barrier,
     init_distributed,
     rng_state,
+    seed_epoch,
     set_rng_state,
     torch_threads,
 )
@@ -161,24 +169,15 @@ def _run(task, config: dict, loop: LoopConfig, layout: RunLayout, device, resume
     if dev.type == "cuda":
         torch.cuda.set_device(dev)
     state = None
-    if resume and layout.last.is_file():
-        state = load_checkpoint(layout.last, map_location=dev)
-        diff = config_differences(state.get("config", {}), config, (*RESUMABLE, *task.resumable))
-        if diff:
-            raise ConfigError(
-                f"{layout.last}: cannot resume, the config differs in {', '.join(diff)} "
-                "(pass --no-resume to start over, or choose another --out)"
-            )
+    if resume and layout.last.exists():  # a folder there is an error, not a fresh start
+        state = _resume_state(layout.last, dev, config, (*RESUMABLE, *task.resumable))
     task.setup(dev, dist, state)
     metrics = MetricsLog(layout.metrics)
     best, best_epoch, start = -np.inf, None, 0
     if state is not None:
         task.check_resumable(state, layout.last)
-        task.load_checkpoint_fields(state)
-        task.optimizer.load_state_dict(state["optimizer"])
-        task.scheduler.load_state_dict(state["scheduler"])
-        set_rng_state(state["rng"])
-        start, best_epoch = int(state["epoch"]), state["best"]["epoch"]
+        _restore(task, state, layout.last)
+        start, best_epoch = state["epoch"], state["best"]["epoch"]
         best = -np.inf if state["best"]["value"] is None else float(state["best"]["value"])
         log.info("resumed from %s after epoch %d", layout.last, start)
     info = {**task.run_info(), "device": str(dev)}
@@ -191,6 +190,7 @@ def _run(task, config: dict, loop: LoopConfig, layout: RunLayout, device, resume
     bar = tqdm(range(first, loop.epochs + 1), desc=task.name, unit="epoch",
                disable=not (progress and dist.is_main))  # fmt: skip
     for epoch in bar:
+        seed_epoch(loop.seed, epoch)  # before anything of the epoch draws (see the docstring)
         record: dict[str, Any] = {"epoch": epoch, "lr": task.optimizer.param_groups[0]["lr"]}
         if epoch > 0:
             t0 = time.perf_counter()
@@ -212,6 +212,84 @@ def _run(task, config: dict, loop: LoopConfig, layout: RunLayout, device, resume
         barrier(dist)
     return _summarise(task, layout, metrics.read() if dist.is_main else [], best_epoch, epoch_s,
                       dist)  # fmt: skip
+
+
+def _resume_state(path: Path, dev, config: dict, resumable: Iterable[str]) -> dict[str, Any]:
+    """The checkpoint at `path`, checked to be one this loop can resume with `config`."""
+    state = load_checkpoint(path, map_location=dev)
+    _check_loop_fields(state, path)
+    if "kpconv_config" in state:  # every network's config: checked before a task builds from it
+        kpconv_config_of(state, path)
+    diff = config_differences(state["config"], config, resumable)
+    if diff:
+        raise ConfigError(
+            f"{path}: cannot resume, the config differs in {', '.join(diff)} "
+            "(pass --no-resume to start over, or choose another --out)"
+        )
+    return state
+
+
+_MISSING = object()
+
+
+def _check_loop_fields(state: dict[str, Any], path: Path) -> None:
+    """The fields `_save` writes, with their types (a FormatError naming the first wrong one)."""
+    for field in ("config", "optimizer", "scheduler", "rng", "best"):
+        _check(path, field, state.get(field, _MISSING), lambda v: isinstance(v, dict), "an object")
+    _check(path, "epoch", state.get("epoch", _MISSING), lambda v: _is_int(v) and v >= 0,
+           "an epoch number >= 0")  # fmt: skip
+    best = state["best"]
+    _check(path, "best.epoch", best.get("epoch", _MISSING), lambda v: v is None or _is_int(v),
+           "an epoch number or null")  # fmt: skip
+    _check(path, "best.value", best.get("value", _MISSING),
+           lambda v: v is None or (isinstance(v, int | float) and not isinstance(v, bool)),
+           "a number or null")  # fmt: skip
+    _check(path, "rng.torch", state["rng"].get("torch", _MISSING),
+           lambda v: isinstance(v, torch.Tensor), "torch's RNG state (a tensor)")  # fmt: skip
+
+
+def _check(path: Path, field: str, value: Any, ok, expected: str) -> None:
+    if value is _MISSING or not ok(value):
+        found = "missing" if value is _MISSING else f"{type(value).__name__} {value!r:.80}"
+        raise FormatError(path, field, expected, found)
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _restore(task: Task, state: dict[str, Any], path: Path) -> None:
+    """The weights, optimiser, scheduler and RNG states of `state` into the task and process;
+    what does not fit the run (another network, optimiser …) is a FormatError naming the file."""
+    parts = (
+        ("network weights", "weights that fit this run's network",
+         lambda: task.load_checkpoint_fields(state)),
+        ("optimizer", "the state of this run's optimiser",
+         lambda: _load_optimizer(task.optimizer, state["optimizer"])),
+        ("scheduler", "the state of this run's LR scheduler",
+         lambda: task.scheduler.load_state_dict(state["scheduler"])),
+        ("rng", "the RNG states rng_state() captures", lambda: set_rng_state(state["rng"])),
+    )  # fmt: skip
+    for field, expected, load in parts:
+        try:
+            load()
+        except CgisnetError:
+            raise
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, IndexError) as exc:
+            found = f"{type(exc).__name__}: {str(exc)[:300]}"
+            raise FormatError(path, field, expected, found) from exc
+
+
+def _load_optimizer(optimizer: torch.optim.Optimizer, state: dict[str, Any]) -> None:
+    """`load_state_dict`, then the check torch leaves to the first step: every per-parameter
+    buffer (momentum, moments) has its parameter's shape."""
+    optimizer.load_state_dict(state)
+    for group in optimizer.param_groups:
+        for param in group["params"]:
+            for name, buf in optimizer.state.get(param, {}).items():
+                if isinstance(buf, torch.Tensor) and buf.dim() > 0 and buf.shape != param.shape:
+                    raise ValueError(f"{name} of shape {list(buf.shape)} for a parameter of "
+                                     f"shape {list(param.shape)}")  # fmt: skip
 
 
 def _save(layout, task, config, info, epoch, record, best, best_epoch, improved, loop) -> None:

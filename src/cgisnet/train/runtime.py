@@ -1,8 +1,10 @@
 """Where a training run executes: CPU threads, seeds and RNG states, `torch.distributed`.
 
 - `torch_threads(n)`: torch's intra-op CPU threads inside a block;
-- `seed_everything`, `rng_state` / `set_rng_state`: every RNG a run depends on, as checkpoint-safe
-  data, so a resumed run continues exactly where it stopped;
+- `seed_everything`, `seed_epoch`, `rng_state` / `set_rng_state`: every global RNG a run depends
+  on (Python, NumPy's legacy one, torch CPU and CUDA), seeded at each epoch boundary from
+  (seed, epoch) and captured as checkpoint-safe data, so a resumed run draws — and stores — exactly
+  what an uninterrupted one does;
 - `init_distributed` (when launched by `torchrun`), DDP wrapping, all-reduce, buffer broadcast.
 """
 
@@ -18,6 +20,8 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
+
+from cgisnet.io.hashing import key_seed
 
 
 @contextmanager
@@ -40,17 +44,37 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def seed_epoch(seed: int, epoch: int) -> None:
+    """Seed every global RNG from (seed, epoch): called by the loop at each epoch boundary, before
+    anything of the epoch draws, so what an epoch draws from them (a DataLoader's base seed, any
+    third-party draw) and the states a checkpoint stores after it are a pure function of
+    (seed, epoch) — the same whether the run was interrupted and resumed or not."""
+    seed_everything(key_seed(f"epoch {epoch}", seed))
+
+
 def rng_state() -> dict[str, Any]:
     """Every global RNG state a run depends on, as checkpoint-safe plain data and tensors."""
-    state: dict[str, Any] = {"python": random.getstate(), "torch": torch.get_rng_state()}
+    kind, keys, pos, has_gauss, cached = np.random.get_state(legacy=True)  # noqa: NPY002
+    state: dict[str, Any] = {
+        "python": random.getstate(),
+        "numpy": {"kind": kind, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
+                  "has_gauss": int(has_gauss), "cached_gaussian": float(cached)},
+        "torch": torch.get_rng_state(),
+    }  # fmt: skip
     if torch.cuda.is_available():
         state["cuda"] = torch.cuda.get_rng_state_all()
     return state
 
 
 def set_rng_state(state: dict[str, Any]) -> None:
-    """Restore what `rng_state` captured."""
+    """Restore what `rng_state` captured (a state without `numpy`, from an older checkpoint,
+    leaves NumPy's global RNG as it is)."""
     random.setstate(_as_tuple(state["python"]))
+    if "numpy" in state:
+        n = state["numpy"]
+        legacy = (n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
+                  n["cached_gaussian"])  # fmt: skip
+        np.random.set_state(legacy)  # noqa: NPY002
     torch.set_rng_state(state["torch"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
