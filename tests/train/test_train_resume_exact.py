@@ -321,6 +321,25 @@ def test_stage1_last_pt_with_a_bad_network_config_is_refused(tiny_build, stage1_
         train_stage1(tiny_build, run)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "calibration", [None, {}, {"max_in_points": "3000", "batch_limit_points": 7000},
+                    {"max_in_points": 3000, "batch_limit_points": -1}],
+)  # fmt: skip
+def test_stage1_last_pt_with_a_bad_calibration_is_refused(
+    tiny_build, stage1_runs, tmp_path, calibration
+):
+    run = tmp_path / "run"
+    shutil.copytree(stage1_runs[0], run)
+    state = load_checkpoint(run / "last.pt")
+    state = {k: v for k, v in state.items() if k != "calibration"}
+    save_checkpoint(
+        run / "last.pt", state if calibration is None else {**state, "calibration": calibration}
+    )
+    with pytest.raises(FormatError, match=r"last\.pt: calibration"):
+        train_stage1(tiny_build, run)
+
+
 def test_rng_state_holds_numpy_and_seed_epoch_is_a_pure_function(tmp_path):
     state = rng_state()
     want = (np.random.rand(3), random.random(), torch.rand(2))  # noqa: NPY002

@@ -31,8 +31,8 @@ from cgisnet.data.clouds import (
     stage1_clouds,
 )
 from cgisnet.data.inputs import InputPipeline
-from cgisnet.io.config import config_from_dict
-from cgisnet.io.errors import InputError
+from cgisnet.io.errors import FormatError, InputError
+from cgisnet.io.layout import RunLayout
 from cgisnet.io.manifest import Manifest
 from cgisnet.kpconv.calibration import (
     calibrate_batch_limit,
@@ -40,7 +40,7 @@ from cgisnet.kpconv.calibration import (
     calibrate_neighbor_limits,
 )
 from cgisnet.losses.deformable import deformable_regularizer
-from cgisnet.models.checkpoint import config_dict
+from cgisnet.models.checkpoint import config_dict, kpconv_config_of
 from cgisnet.models.config import KPConvConfig
 from cgisnet.models.optim import offset_param_groups
 from cgisnet.models.segmentation import KPFCNN
@@ -101,12 +101,9 @@ class SegmentationTask:
             )
         sizes = sizes_after_regrid(train, cfg.loop.num_workers)
         if resumed is not None:
-            net = config_from_dict(KPConvConfig, resumed["kpconv_config"], "checkpoint")
-            calibration = resumed["calibration"]
-            max_in, limit = (
-                int(calibration["max_in_points"]),
-                int(calibration["batch_limit_points"]),
-            )
+            last = RunLayout(self.out).last
+            net = kpconv_config_of(resumed, last)
+            max_in, limit = _stored_calibration(resumed, last)
         else:
             net, max_in, limit = self._calibrate(train, sizes, net)
         self.net, self.calibration = net, (max_in, limit)
@@ -298,3 +295,15 @@ def confusion_matrix(model, loader, num_classes, device, show) -> torch.Tensor:
             batch.labels[keep] * num_classes + pred[keep], minlength=num_classes**2
         )
     return conf.view(num_classes, num_classes)
+
+
+def _stored_calibration(state: dict, path: Path) -> tuple[int, int]:
+    """(max_in_points, batch_limit_points) of a stage-1 `last.pt`, checked: a resumed run must
+    batch exactly as the run that wrote it."""
+    calibration = state.get("calibration")
+    fields = ("max_in_points", "batch_limit_points")
+    values = [calibration.get(f) if isinstance(calibration, dict) else None for f in fields]
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in values):
+        raise FormatError(path, "calibration", "{max_in_points, batch_limit_points}: positive "
+                          "integers", repr(calibration)[:80])  # fmt: skip
+    return values[0], values[1]
