@@ -83,8 +83,10 @@ def render_depth(xyz_world, pose, intr: Intrinsics, splat: int = 2) -> np.ndarra
 
 @pytest.fixture(scope="session")
 def scene():
-    """Helpers to make small hand-made scenes: look_at, box_room, render_depth."""
-    return SimpleNamespace(look_at=look_at, box_room=box_room, render_depth=render_depth)
+    """Helpers to make small hand-made scenes: look_at, box_room, render_depth, make_scan."""
+    return SimpleNamespace(
+        look_at=look_at, box_room=box_room, render_depth=render_depth, make_scan=make_scan
+    )
 
 
 @pytest.fixture

@@ -10,6 +10,8 @@ A build folder (written by `cgisnet build`, read by every later step):
     eval/<split>.json              evaluation ground truth: database ids, queries, true matches
     segmentation/<split>.json      stage 1's clouds of a split: every usable candidate frame
     manifest.json                  every keyframe of every split; written last (= build complete)
+    .build.lock                    only while a build runs: its pid (flock; `scannetpr.lock`)
+    .build.shard-<i>-of-<n>.lock   only while shard i/n of a sharded build runs: its pid
 
 A run folder (written by `cgisnet train-segmentation` and `cgisnet train-place` alike):
 
@@ -27,6 +29,7 @@ from pathlib import Path
 
 MANIFEST_NAME = "manifest.json"
 CONFIG_NAME = "config.json"
+LOCK_NAME = ".build.lock"
 
 
 def keyframe_id(scan: str, frame: int) -> str:
@@ -53,6 +56,11 @@ class BuildLayout:
     @property
     def config(self) -> Path:
         return self.root / CONFIG_NAME
+
+    @property
+    def lock(self) -> Path:
+        """Held (flock) by the one build writing this folder; removed when it ends."""
+        return self.root / LOCK_NAME
 
     def scan_record(self, scan: str) -> Path:
         return self.root / self.scan_record_rel(scan)

@@ -61,6 +61,7 @@ __all__ = [
     "read_labels_ply",
     "read_segs",
     "to_benchmark_nyu40",
+    "unmapped_vertices",
     "vertex_nyu40",
     "write_aggregation",
     "write_label_map",
@@ -93,6 +94,8 @@ class LabelMap:
 
     raw_to_nyu40: dict[str, int] = field(default_factory=dict)
     """Raw category (exactly as in the tsv) → NYU40 id."""
+    source: Path | None = field(default=None, compare=False)
+    """The tsv it was read from (for messages), None when made in memory."""
 
     def nyu40_of(self, raw_category: str) -> int:
         """NYU40 id of a raw category; 0 when unknown (matched exactly, then case/space-folded)."""
@@ -148,7 +151,7 @@ def read_label_map(tsv_path: str | Path) -> LabelMap:
                 )
             continue
         mapping[raw] = nyu
-    return LabelMap(raw_to_nyu40=mapping)
+    return LabelMap(raw_to_nyu40=mapping, source=path)
 
 
 def write_label_map(tsv_path: str | Path, rows: Sequence[LabelRow]) -> None:
@@ -205,6 +208,34 @@ def vertex_nyu40(
     hit = uniq[pos] == seg_indices
     out[hit] = uniq_labels[pos[hit]]
     return out
+
+
+def unmapped_vertices(
+    seg_indices: np.ndarray, groups: Sequence[SegGroup], label_map: LabelMap
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """(labelled, unmapped, the raw categories that map to nothing) of the annotated vertices.
+
+    A vertex is labelled when a group claims its segment, and unmapped when every group claiming
+    it has a raw category the table maps to no NYU40 class (not in it, or a row without an id):
+    `vertex_nyu40` gives such vertices 0, exactly like the ones no annotator touched.
+    """
+    seg_indices = np.asarray(seg_indices).astype(np.int64)
+    mapped: list[list[int]] = []
+    unmapped: list[list[int]] = []
+    categories: set[str] = set()
+    for g in groups:
+        if label_map.nyu40_of(g.label) == IGNORED_LABEL:
+            unmapped.append(g.segments)
+            categories.add(g.label)
+        else:
+            mapped.append(g.segments)
+
+    def claimed_by(segment_lists: list[list[int]]) -> np.ndarray:
+        segments = [s for segs in segment_lists for s in segs]
+        return np.isin(seg_indices, np.asarray(segments, np.int64))
+
+    has_mapped, has_unmapped = claimed_by(mapped), claimed_by(unmapped)
+    return has_mapped | has_unmapped, has_unmapped & ~has_mapped, sorted(categories)
 
 
 def find_label_map(folders: Sequence[str | Path]) -> Path | None:

@@ -30,10 +30,17 @@ def _colours(path: Path, data: np.ndarray) -> np.ndarray:
     return rgb.astype(np.uint8)
 
 
-def read_mesh_vertices(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Vertex positions (N, 3) float32 and colours (N, 3) uint8 of a PLY mesh; faces are ignored."""
+def read_mesh_vertices(
+    path: str | Path, allow_nonfinite: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex positions (N, 3) float32 and colours (N, 3) uint8 of a PLY mesh; faces are ignored.
+
+    A NaN or infinite coordinate is a FormatError unless `allow_nonfinite` (the builder drops such
+    vertices and counts them)."""
     path = Path(path)
-    data = vertex_table(path, read_ply(path), ("x", "y", "z", "red", "green", "blue"))
+    required = ("x", "y", "z", "red", "green", "blue")
+    finite = () if allow_nonfinite else ("x", "y", "z")
+    data = vertex_table(path, read_ply(path), required, finite=finite)
     xyz = np.stack([data["x"], data["y"], data["z"]], axis=1).astype(np.float32)
     return xyz, _colours(path, data)
 

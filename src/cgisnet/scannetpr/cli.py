@@ -8,6 +8,7 @@ from pathlib import Path
 
 from cgisnet.io.config import add_config_arguments, config_from_args
 from cgisnet.io.errors import ConfigError
+from cgisnet.scannet.label_audit import UNMAPPED_WARN_FRACTION
 from cgisnet.scannetpr.config import BuildConfig
 from cgisnet.scannetpr.pipeline import BuildReport, run_build
 
@@ -110,11 +111,39 @@ def format_summary(report: BuildReport, out: Path) -> str:
         )
     for scan, why in sorted(summary["scans_failed"].items()):
         lines.append(f"scan failed: {scan}: {why}")
+    lines.extend(_unused_input_lines(summary))
     for split, ids in report.manifest["missing_scans"].items():
         lines.append(
             f"split {split}: {len(ids)} listed scan(s) not found, e.g. {', '.join(ids[:3])}"
         )
     return "\n".join(lines)
+
+
+def _unused_input_lines(summary: dict) -> list[str]:
+    """What was read but not used: unmapped labels, unlabelled scans, NaN vertices."""
+    lines = []
+    unmapped = summary.get("labels_unmapped", {})
+    if unmapped:
+        lines.append(
+            f"labelled points whose label maps to nothing (ignored): "
+            f"{summary['unmapped_label_points']} in {len(unmapped)} scan(s)"
+        )
+    for scan, n in sorted(unmapped.items()):
+        if n["unmapped_points"] > UNMAPPED_WARN_FRACTION * n["labelled_points"]:
+            lines.append(
+                f"warning: {scan}: {n['unmapped_points']} of {n['labelled_points']} labelled "
+                "points map to nothing (see its record's 'labels')"
+            )
+    for scan, why in sorted(summary.get("scans_unlabelled", {}).items()):
+        lines.append(f"scan unlabelled: {scan}: {why}")
+    nonfinite = summary.get("nonfinite_vertices", {})
+    if nonfinite:
+        lines.append(
+            f"mesh vertices with NaN/inf coordinates dropped: {sum(nonfinite.values())} in "
+            f"{len(nonfinite)} scan(s): "
+            + ", ".join(f"{s} {n}" for s, n in sorted(nonfinite.items()))
+        )
+    return lines
 
 
 def run(args: argparse.Namespace) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import shutil
+import stat
 from pathlib import Path
 
 from cgisnet.io.artifacts import RECORD_FORMAT
@@ -18,6 +19,7 @@ from cgisnet.io.cloud import write_cloud_ply
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import read_json_or_none, write_json
 from cgisnet.io.layout import BuildLayout
+from cgisnet.scannet.label_audit import UNMAPPED_WARN_FRACTION, LabelAudit
 from cgisnet.scannet.splits import scene_id_of
 from cgisnet.scannetpr.config import BuildConfig
 from cgisnet.scannetpr.fingerprint import tree_fingerprint
@@ -48,9 +50,23 @@ def is_up_to_date(
         return False
     if bool(record.get("frames_written", False)) != frames:
         return False
+    return not damaged_clouds(out, record)
+
+
+def damaged_clouds(out: Path, record: dict) -> list[str]:
+    """The clouds a record lists that are not on disk as written (missing, or of another size
+    where the record carries it): a record may only be trusted when this is empty."""
     layout = BuildLayout(out)
-    listed = [*record.get("keyframes", []), *record.get("frames", [])]
-    return all(layout.resolve(entry["cloud"]).is_file() for entry in listed)
+    damaged = []
+    for entry in [*record.get("keyframes", []), *record.get("frames", [])]:
+        try:
+            info = layout.resolve(entry["cloud"]).stat()
+        except OSError:
+            damaged.append(entry["cloud"])
+            continue
+        if not stat.S_ISREG(info.st_mode) or info.st_size != entry.get("bytes", info.st_size):
+            damaged.append(entry["cloud"])
+    return damaged
 
 
 def build_scan(
@@ -107,6 +123,8 @@ def _build_into(
     scan_dir: Path, cloud_dir: Path, cfg: BuildConfig, label_map_path, write_frames: bool
 ) -> dict:
     frames = ScanFrames.open(scan_dir, cfg, label_map_path)
+    frames.label_audit.check_usable()  # labels that leave no ScanNet-20 point: refuse the scan
+    _warn_about_labels(scan_dir.name, frames.label_audit)
     selector = KeyframeSelector(cfg)
     decisions: list[Decision] = []
     keyframes: list[dict] = []
@@ -131,13 +149,31 @@ def _build_into(
         "scene": frames.scan.scene_id,
         "source": frames.scan.source,
         "has_labels": frames.has_labels,
+        "labels": frames.label_audit.to_json(),
         "num_frames": len(frames.poses),
         "num_reconstruction_points": len(frames.xyz),
+        "num_nonfinite_vertices": frames.nonfinite_vertices,
         "candidates": [d.to_json() for d in decisions],
         "keyframes": keyframes,
         "frames": others,
         "skipped": skipped,
     }
+
+
+def _warn_about_labels(scan_id: str, audit: LabelAudit) -> None:
+    if audit.unlabelled:
+        log.warning("scan %s is unlabelled: %s", scan_id, audit.unlabelled)
+    elif audit.unmapped_fraction > UNMAPPED_WARN_FRACTION:
+        log.warning(
+            "scan %s: %d of %d labelled points (%.0f %%) have labels that map to nothing in %s "
+            "(e.g. %s); they are ignored",
+            scan_id,
+            audit.unmapped_points,
+            audit.labelled_points,
+            100 * audit.unmapped_fraction,
+            (audit.table or audit.source).name,
+            ", ".join(audit.unmapped_labels),
+        )
 
 
 def _write_cloud(
@@ -149,13 +185,20 @@ def _write_cloud(
     target = cloud_dir / Path(rel).relative_to(f"clouds/{scan_id}")
     try:
         write_cloud_ply(target, cloud.xyz, cloud.rgb, cloud.label, cloud.centroid_camera)
+        size = target.stat().st_size  # recorded: a cloud of another size is not this one
     except OSError as exc:
         raise OutputError(f"cannot write {target}: {exc}") from exc
     if not keyframe:
-        return {"frame": cut.frame, "cloud": rel, "num_points": len(crop.points_camera)}
+        return {
+            "frame": cut.frame,
+            "cloud": rel,
+            "bytes": size,
+            "num_points": len(crop.points_camera),
+        }
     return {
         "frame": cut.frame,
         "cloud": rel,
+        "bytes": size,
         "pose": cut.pose,
         "camera_centre": cut.pose[:3, 3],
         "centroid_world": crop.centroid_world,

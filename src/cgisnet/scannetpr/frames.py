@@ -12,14 +12,18 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cgisnet.geometry import Intrinsics, is_valid_pose
 from cgisnet.io.cloud import Cloud
-from cgisnet.io.errors import CgisnetError, InputError
+from cgisnet.io.errors import CgisnetError, FormatError, InputError
 from cgisnet.scannetpr.config import BuildConfig
 from cgisnet.scannetpr.crop import FrameCloud, crop_frame
+
+if TYPE_CHECKING:
+    from cgisnet.scannet.label_audit import LabelAudit
 
 log = logging.getLogger(__name__)
 
@@ -67,12 +71,17 @@ class ScanFrames:
     """(V,) int32 NYU40 ids (0 without labels)."""
     has_labels: bool
     depth_camera: Intrinsics
+    label_audit: LabelAudit | None = None
+    """Where the labels came from and how many map to nothing."""
+    nonfinite_vertices: int = 0
+    """Reconstruction vertices dropped for a NaN or infinite coordinate."""
 
     @classmethod
     def open(
         cls, scan_dir: str | Path, cfg: BuildConfig, label_map_path: Path | None = None
     ) -> ScanFrames:
         from cgisnet.scannet import Scan  # the only package that knows ScanNet's formats
+        from cgisnet.scannet.label_audit import load_audited_reconstruction
 
         scan = Scan(Path(scan_dir), label_map_path)
         try:
@@ -82,21 +91,29 @@ class ScanFrames:
         if len(ids) == 0:
             raise ScanError(f"no frames in {scan_dir}")
         try:
-            recon = scan.reconstruction(cfg.reconstruction)
+            recon, audit = load_audited_reconstruction(
+                scan.files, cfg.reconstruction, scan.label_map
+            )
         except INPUT_ERRORS as exc:
             raise ScanError(f"no reconstruction ({cfg.reconstruction} resolution): {exc}") from exc
         if len(recon.xyz) == 0:
             raise ScanError("the reconstruction has no vertices")
         labels = np.zeros(len(recon.xyz), np.int32) if recon.nyu40 is None else recon.nyu40
+        xyz, rgb = recon.xyz, recon.rgb
+        finite = _finite_vertices(xyz, scan.files.mesh(cfg.reconstruction))
+        if not finite.all():
+            xyz, rgb, labels = xyz[finite], rgb[finite], labels[finite]
         return cls(
             scan=scan,
             cfg=cfg,
             poses={int(i): np.asarray(p, np.float64) for i, p in zip(ids, poses, strict=True)},
-            xyz=np.ascontiguousarray(recon.xyz),  # float32 as read: half the bytes per frame
-            rgb=recon.rgb,
+            xyz=np.ascontiguousarray(xyz),  # float32 as read: half the bytes per frame
+            rgb=rgb,
             labels=np.asarray(labels, np.int32),
             has_labels=recon.nyu40 is not None,
             depth_camera=_depth_camera(scan),
+            label_audit=audit,
+            nonfinite_vertices=int(len(finite) - finite.sum()),
         )
 
     def cut(self, frame: int) -> FrameOutcome:
@@ -114,6 +131,26 @@ class ScanFrames:
         if cloud is None:
             return FrameOutcome(frame, pose, None, SKIP_EMPTY_CROP)
         return FrameOutcome(frame, pose, cloud)
+
+
+def _finite_vertices(xyz: np.ndarray, mesh: Path) -> np.ndarray:
+    """Mask of the vertices with finite coordinates (NaN ones could never be cropped; they are
+    dropped here so they are counted); a mesh with none is a FormatError naming it."""
+    finite = np.isfinite(xyz).all(axis=1)
+    if not finite.any():
+        raise FormatError(
+            mesh,
+            "vertex x/y/z",
+            "finite coordinates",
+            f"NaN or infinite in all {len(xyz)} vertices",
+        )
+    if not finite.all():
+        log.warning(
+            "%s: %d vertices with NaN or infinite coordinates dropped",
+            mesh,
+            len(xyz) - finite.sum(),
+        )
+    return finite
 
 
 def stored_cloud(cloud: FrameCloud) -> Cloud:

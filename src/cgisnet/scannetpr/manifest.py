@@ -12,9 +12,11 @@ from pathlib import Path
 import numpy as np
 
 from cgisnet.io.artifacts import MANIFEST_FORMAT, SEGMENTATION_FORMAT, read_scan_record
+from cgisnet.io.errors import InputError
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import json_bytes, write_if_changed
 from cgisnet.io.layout import BuildLayout, keyframe_id
+from cgisnet.scannetpr.clouds import damaged_clouds
 from cgisnet.scannetpr.config import SEGMENTATION_SPLITS, BuildConfig
 from cgisnet.scannetpr.ground_truth import ground_truth_document
 from cgisnet.scannetpr.tuples import ScanKeyframes, tuples_document
@@ -31,7 +33,8 @@ def scan_keyframes(record: dict) -> ScanKeyframes:
 
 
 def summarise(splits: dict[str, list[str]], records: dict[str, dict], evals: dict[str, dict]):
-    """Counts per split, frames skipped per reason, scans failed with their reasons."""
+    """Counts per split, frames skipped per reason, scans failed with their reasons, and what was
+    read but not used: labels that map to nothing, scans left unlabelled, NaN vertices."""
     per_split = {}
     skipped: dict[str, int] = {}
     failed = {}
@@ -49,7 +52,32 @@ def summarise(splits: dict[str, list[str]], records: dict[str, dict], evals: dic
                 skipped[reason] = skipped.get(reason, 0) + n
             if records[s].get("status") != "ok":
                 failed[s] = records[s].get("error", "unknown error")
-    return {"splits": per_split, "frames_skipped": skipped, "scans_failed": failed}
+    return {
+        "splits": per_split,
+        "frames_skipped": skipped,
+        "scans_failed": failed,
+        **_unused_input(records),
+    }
+
+
+def _unused_input(records: dict[str, dict]) -> dict:
+    """Per scan: labelled points whose label maps to nothing, why a scan with annotation files is
+    unlabelled, vertices dropped for NaN coordinates (only the scans that have any)."""
+    unmapped, unlabelled, nonfinite = {}, {}, {}
+    for s, rec in records.items():
+        labels = rec.get("labels") or {}
+        if labels.get("unmapped_points"):
+            unmapped[s] = {k: labels[k] for k in ("unmapped_points", "labelled_points")}
+        if labels.get("unlabelled"):
+            unlabelled[s] = labels["unlabelled"]
+        if rec.get("num_nonfinite_vertices"):
+            nonfinite[s] = rec["num_nonfinite_vertices"]
+    return {
+        "unmapped_label_points": sum(v["unmapped_points"] for v in unmapped.values()),
+        "labels_unmapped": unmapped,
+        "scans_unlabelled": unlabelled,
+        "nonfinite_vertices": nonfinite,
+    }
 
 
 def _segmentation_documents(splits: dict[str, list[str]], records: dict[str, dict]) -> dict:
@@ -68,6 +96,17 @@ def _segmentation_documents(splits: dict[str, list[str]], records: dict[str, dic
     return docs
 
 
+def _check_clouds(layout: BuildLayout, records: dict[str, dict]) -> None:
+    """The manifest may list only clouds that are on disk as their records say."""
+    for s, record in records.items():
+        damaged = damaged_clouds(layout.root, record)
+        if damaged:
+            raise InputError(
+                f"{layout.root}: scan {s} lists {len(damaged)} cloud(s) missing or changed on "
+                f"disk (e.g. {damaged[0]}); something else wrote into the folder: re-run the build"
+            )
+
+
 def finish_build(
     out: Path,
     cfg: BuildConfig,
@@ -84,6 +123,7 @@ def finish_build(
     records = {
         s: read_scan_record(layout.scan_record(s)) for scans in splits.values() for s in scans
     }
+    _check_clouds(layout, records)
     written: list[str] = []
     evals: dict[str, dict] = {}
     keyframes = []
@@ -132,6 +172,7 @@ def finish_build(
                 "status": records[s].get("status"),
                 "error": records[s].get("error"),
                 "has_labels": records[s].get("has_labels", False),
+                "unmapped_label_points": (records[s].get("labels") or {}).get("unmapped_points", 0),
                 "num_keyframes": len(records[s].get("keyframes", [])),
                 "num_candidates": len(records[s].get("candidates", [])),
                 "skipped": records[s].get("skipped", {}),

@@ -4,8 +4,7 @@ pool (optionally one shard of the scans), then the split-level steps and the man
 from __future__ import annotations
 
 import logging
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,10 +14,12 @@ from cgisnet.io.errors import InputError
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import json_bytes, read_json_or_none, write_if_changed
 from cgisnet.io.layout import BuildLayout
-from cgisnet.scannetpr.clouds import build_scan, is_up_to_date, scan_inputs
+from cgisnet.scannetpr.clouds import build_scan, damaged_clouds, is_up_to_date, scan_inputs
 from cgisnet.scannetpr.config import SEGMENTATION_SPLITS, BuildConfig
 from cgisnet.scannetpr.fingerprint import tree_fingerprint
+from cgisnet.scannetpr.lock import BuildLock
 from cgisnet.scannetpr.manifest import finish_build
+from cgisnet.scannetpr.workers import worker_pool
 
 log = logging.getLogger(__name__)
 
@@ -145,6 +146,31 @@ def _record_is_current(
     return is_up_to_date(record, out, stable_hash(cfg.crop_dict()), fingerprint, frames)
 
 
+def check_folders(scans_root: Path, out: Path) -> None:
+    """Refuse an output that is a file, or that nests with the input either way (the build would
+    write into its own input, or read its output as scans)."""
+    if out.exists() and not out.is_dir():
+        raise BuildError(f"--out {out}: exists and is not a folder")
+    scans, target = scans_root.resolve(), out.resolve()
+    if target == scans or scans in target.parents:
+        raise BuildError(
+            f"--out {out} is --scans {scans_root} or inside it: the build would write into its "
+            "input; choose an --out outside it"
+        )
+    if target in scans.parents:
+        raise BuildError(
+            f"--scans {scans_root} is inside --out {out}: the build would write around its "
+            "input; choose an --out that does not hold the scans"
+        )
+
+
+def _make_folder(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BuildError(f"--out {out}: cannot create the folder: {exc.strerror or exc}") from exc
+
+
 def run_build(
     scans_root: Path,
     out: Path,
@@ -157,8 +183,16 @@ def run_build(
     progress: bool = True,
     release_centroids: str = "error",
 ) -> BuildReport:
-    """Build ScanNetPR from `scans_root` into `out` (see docs/data-format.md for what is written)."""
-    scans_root, out = Path(scans_root).resolve(), Path(out)
+    """Build ScanNetPR from `scans_root` into `out` (see docs/data-format.md for what is written).
+
+    One build (or one copy of each shard) at a time per `out` (`scannetpr.lock`): a second is
+    refused with the holder's pid.
+    """
+    if workers < 1:
+        raise BuildError(f"--workers must be >= 1, got {workers}")
+    scans_root, out = Path(scans_root), Path(out)
+    check_folders(scans_root, out)
+    scans_root = scans_root.resolve()
     dirs, split_lists, tsv = discover(scans_root)
     if not dirs:
         raise BuildError(f"no scan folders under {scans_root}")
@@ -168,68 +202,112 @@ def run_build(
     selected = [s for ids in splits.values() for s in ids]
     if not selected:
         raise BuildError(f"no scans selected under {scans_root} (splits {selected_splits})")
-    out.mkdir(parents=True, exist_ok=True)
-    check_config(out, cfg, overwrite)
-    release = any((dirs[s] / "input_pcd_0mean").is_dir() for s in selected)
-    frames_for = set()
-    if cfg.segmentation_frames and not release:  # a release holds its keyframes' clouds only
-        frames_for = {s for split in SEGMENTATION_SPLITS for s in splits.get(split, [])}
-    if release:
-        from cgisnet.scannetpr.release import import_release_scans
-
-        mine = shard_of(selected, shard)
-        tsv = None  # release records depend on the release folder only
-        built = import_release_scans(
-            {s: dirs[s] for s in mine}, out, cfg, overwrite, release_centroids, progress
-        )
-        report = BuildReport(complete=False, built=built, up_to_date=sorted(set(mine) - set(built)))
-        source = {"scans": scans_root.as_posix(), "format": "scannetpr-release"}
-    else:
-        report = _run_scans(
-            dirs, shard_of(selected, shard), out, cfg, tsv, workers, overwrite, progress,
-            frames_for,
-        )  # fmt: skip
+    mine = shard_of(selected, shard)
+    _make_folder(out)
+    with BuildLock(out, shard) as lock:
+        check_config(out, cfg, overwrite)
+        release = any((dirs[s] / "input_pcd_0mean").is_dir() for s in selected)
+        if release:
+            tsv, frames_for = None, set()  # release records depend on the release folder only
+            report = _import_release(dirs, mine, out, cfg, overwrite, release_centroids, progress)
+        else:
+            frames_for = set()
+            if cfg.segmentation_frames:  # (a release holds its keyframes' clouds only)
+                frames_for = {s for split in SEGMENTATION_SPLITS for s in splits.get(split, [])}
+            run = _ScanRun(dirs, out, cfg, tsv, frames_for, lock.fds)
+            report = run.build(mine, workers, overwrite, progress)
+            run.rebuild_damaged(mine, report)
+        done = set(report.built) | set(report.up_to_date)
+        report.pending = [
+            s
+            for s in selected
+            if s not in done and not _record_is_current(out, dirs[s], cfg, tsv, s in frames_for)
+        ]
+        if report.pending:
+            log.info(
+                "%d scan(s) of other shards are not built yet; not writing the manifest",
+                len(report.pending),
+            )
+            return report
         source = {"scans": scans_root.as_posix(), "format": "scannet"}
-    mine = set(report.built) | set(report.up_to_date)
-    report.pending = [
-        s
-        for s in selected
-        if s not in mine and not _record_is_current(out, dirs[s], cfg, tsv, s in frames_for)
-    ]
-    if report.pending:
-        log.info(
-            "%d scan(s) of other shards are not built yet; not writing the manifest",
-            len(report.pending),
-        )
-        return report
-    manifest, report.written = finish_build(out, cfg, splits, source, missing)
+        if release:
+            source["format"] = "scannetpr-release"
+        manifest, report.written = finish_build(out, cfg, splits, source, missing)
     report.manifest, report.complete = manifest, True
     return report
 
 
-def _run_scans(dirs, mine, out, cfg, tsv, workers, overwrite, progress, frames_for) -> BuildReport:
-    report = BuildReport(complete=False)
-    bar = tqdm(total=len(mine), desc="build scans", unit="scan", disable=not progress)
+def _import_release(dirs, mine, out, cfg, overwrite, release_centroids, progress) -> BuildReport:
+    from cgisnet.scannetpr.release import import_release_scans
 
-    def done(scan_id: str, record: dict) -> None:
-        (report.built if record["built"] else report.up_to_date).append(scan_id)
-        bar.set_postfix_str(f"{scan_id}: {len(record.get('keyframes', []))} keyframes")
-        bar.update()
+    built = import_release_scans(
+        {s: dirs[s] for s in mine}, out, cfg, overwrite, release_centroids, progress
+    )
+    return BuildReport(complete=False, built=built, up_to_date=sorted(set(mine) - set(built)))
 
-    if workers <= 1 or len(mine) <= 1:
-        for s in mine:
-            done(s, build_scan(dirs[s], out, cfg, tsv, overwrite, s in frames_for))
-    else:
-        # spawn: workers start clean (no inherited threads or locks from the parent)
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = {
-                pool.submit(build_scan, dirs[s], out, cfg, tsv, overwrite, s in frames_for): s
-                for s in mine
-            }
-            for fut in as_completed(futures):
-                done(futures[fut], fut.result())
-    bar.close()
-    report.built.sort()
-    report.up_to_date.sort()
-    return report
+
+@dataclass
+class _ScanRun:
+    """The per-scan step over some scans, in this process or in a pool of workers."""
+
+    dirs: dict[str, Path]
+    out: Path
+    cfg: BuildConfig
+    tsv: Path | None
+    frames_for: set[str]
+    lock_fds: list[int]
+    """The build's locks, held open by every worker too (`scannetpr.workers`)."""
+
+    def _args(self, scan: str, force: bool) -> tuple:
+        return (self.dirs[scan], self.out, self.cfg, self.tsv, force, scan in self.frames_for)
+
+    def build(self, scans: list[str], workers: int, force: bool, progress: bool) -> BuildReport:
+        report = BuildReport(complete=False)
+        bar = tqdm(total=len(scans), desc="build scans", unit="scan", disable=not progress)
+
+        def done(scan_id: str, record: dict) -> None:
+            (report.built if record["built"] else report.up_to_date).append(scan_id)
+            bar.set_postfix_str(f"{scan_id}: {len(record.get('keyframes', []))} keyframes")
+            bar.update()
+
+        if workers <= 1 or len(scans) <= 1:
+            for s in scans:
+                done(s, build_scan(*self._args(s, force)))
+        else:
+            with worker_pool(workers, self.lock_fds) as pool:
+                futures = {pool.submit(build_scan, *self._args(s, force)): s for s in scans}
+                for fut in as_completed(futures):
+                    done(futures[fut], fut.result())
+        bar.close()
+        report.built.sort()
+        report.up_to_date.sort()
+        return report
+
+    def damaged(self, scans: list[str]) -> list[str]:
+        """Scans whose record lists a cloud that is not on disk as written."""
+        layout = BuildLayout(self.out)
+        return [
+            s
+            for s in scans
+            if damaged_clouds(self.out, read_json_or_none(layout.scan_record(s)) or {})
+        ]
+
+    def rebuild_damaged(self, scans: list[str], report: BuildReport) -> None:
+        """Before the manifest: rebuild (once) every scan whose clouds are not as recorded."""
+        damaged = self.damaged(scans)
+        if not damaged:
+            return
+        log.warning(
+            "%d scan(s) list clouds missing or changed on disk, rebuilding: %s",
+            len(damaged),
+            ", ".join(damaged),
+        )
+        self.build(damaged, 1, force=True, progress=False)
+        report.built = sorted(set(report.built) | set(damaged))
+        report.up_to_date = [s for s in report.up_to_date if s not in damaged]
+        still = self.damaged(damaged)
+        if still:
+            raise BuildError(
+                f"{self.out}: the clouds of {', '.join(still)} are missing again after a rebuild; "
+                "is another process writing into this folder?"
+            )
