@@ -10,7 +10,8 @@ them is the cloud's mean, the soft assignment's entropy), then trains the head o
 per epoch at a constant learning rate and after each epoch prints the loss, the share of tuples
 with a non-zero loss and **train-split** Recall@1 with its failures (rescan of the right room,
 right scan but too far, other scene), plus mean descriptor distances within a scan, to rescans
-and to other scenes. `--probe` first fits linear probes of scan and scene identity on the frozen
+and to other scenes; the same for the val split (rooms never trained on: does fitting carry
+over?). `--probe` first fits linear probes of scan and scene identity on the frozen
 taps (mean-pooled per level), the histogram descriptor and the mean colour. One torch thread;
 seeded.
 """
@@ -42,7 +43,7 @@ def describe(head, cache, keys, batch=32) -> torch.Tensor:
         )
 
 
-def report(tag, task, keyframes) -> None:
+def report(tag, task, keyframes, split="train") -> None:
     m, head, cache = task.data.manifest, task.net.head, task.cache
     x = describe(head, cache, [kf.id for kf in keyframes])
     d = torch.cdist(x, x)
@@ -51,10 +52,10 @@ def report(tag, task, keyframes) -> None:
     same_scan = torch.tensor(scans[:, None] == scans[None])
     same_scene = torch.tensor(scenes[:, None] == scenes[None])
     off = ~torch.eye(len(keyframes), dtype=torch.bool)
-    r = evaluate_descriptors(x.numpy(), keyframes, m.ground_truth("train"), method="probe",
-                             dataset={"split": "train"}, cfg=ProtocolConfig(ks=(1,), store_k=1))  # fmt: skip
+    r = evaluate_descriptors(x.numpy(), keyframes, m.ground_truth(split), method="probe",
+                             dataset={"split": split}, cfg=ProtocolConfig(ks=(1,), store_k=1))  # fmt: skip
     fails = top1_failures(r)
-    print(f"[{tag}] train R@1 {100 * r['recall_at_k']['1']:.1f} % of {len(r['queries'])} queries; "
+    print(f"[{tag}] {split} R@1 {100 * r['recall_at_k']['1']:.1f} % of {len(r['queries'])} queries; "
           f"failures: rescan {fails['rescan']}, right scan too far {fails['too_far']}, other scene "
           f"{fails['other_scene']}; mean distance same scan {d[same_scan & off].mean():.3f}, "
           f"rescan {d[same_scene & ~same_scan].mean():.3f}, other scene {d[~same_scene].mean():.3f}",
@@ -148,10 +149,12 @@ def main() -> None:
     task = PlaceTask(args.dataset, args.cache / "unused-run", cfg, args.stage1, progress=False)
     task.setup(torch.device("cpu"), Distributed(), None)
     keyframes = task.data.manifest.split_keyframes("train")
+    held_out = task.data.manifest.split_keyframes(cfg.val_split)
     untrained_stats(task, task.data.sampler.keys)
     if args.probe:
         probe_report(task, keyframes)
     report("untrained", task, keyframes)
+    report("untrained", task, held_out, cfg.val_split)
     head, sampler = task.net.head, task.data.sampler
     opt = torch.optim.Adam(head.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     for epoch in range(1, args.epochs + 1):
@@ -172,6 +175,7 @@ def main() -> None:
         print(f"epoch {epoch}: loss {total / len(tuples):.4f}, non-zero loss {active / len(tuples):.0%} "
               f"of {len(tuples)} tuples ({time.perf_counter() - start:.0f} s)", flush=True)  # fmt: skip
         report(f"epoch {epoch}", task, keyframes)
+        report(f"epoch {epoch}", task, held_out, cfg.val_split)
 
 
 if __name__ == "__main__":
