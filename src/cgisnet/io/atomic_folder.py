@@ -28,6 +28,8 @@ import shutil
 from collections.abc import Callable
 from pathlib import Path
 
+from cgisnet.io.errors import MissingInputError, OutputExistsError
+
 log = logging.getLogger(__name__)
 
 # Names of the points at which `replace_folder` can be told to stop, as if the process died there
@@ -65,14 +67,17 @@ def replace_folder(
 
     `write_contents` must write its completion marker last; it may call `checkpoint()` once
     part-way, which is where the crash point "writing" stops. `is_ours(F)` says whether an existing
-    `F` is a folder this code wrote (anything else is refused rather than replaced, so a user's
-    unrelated folder is never deleted). `_stop_at` (tests only) returns at one of CRASH_POINTS
-    without cleaning up, leaving exactly the state a killed process would leave.
+    `F` is a folder this code wrote (anything else is an OutputExistsError rather than replaced,
+    so a user's unrelated folder is never deleted). `_stop_at` (tests only) returns at one of
+    CRASH_POINTS without cleaning up, leaving exactly the state a killed process would leave.
     """
     folder = Path(folder)
     new, old = sibling(folder, "new"), sibling(folder, "old")
     if folder.exists() and not (folder.is_dir() and (is_ours(folder) or not any(folder.iterdir()))):
-        raise FileExistsError(f"{folder} exists and is not a folder written by this program")
+        raise OutputExistsError(
+            f"{folder} exists and is not a folder written by this program (not replaced; "
+            "choose another path or remove it)"
+        )
     folder.parent.mkdir(parents=True, exist_ok=True)
     if new.exists():
         shutil.rmtree(new)
@@ -120,7 +125,8 @@ def resolve_folder(folder: str | Path, is_complete: Callable[[Path], bool]) -> P
     Returns `folder` itself when it exists (leftover siblings are left for the next save to
     remove). When it is missing, a complete `.F.new/` is renamed into place (the save had got past
     writing), else a complete `.F.old/` is renamed back; if the rename is impossible (read-only
-    disk) the sibling itself is returned. Raises FileNotFoundError when there is nothing to read.
+    disk) the sibling itself is returned. Raises MissingInputError (a FileNotFoundError) when there
+    is nothing to read.
     """
     folder = Path(folder)
     for _ in range(3):  # a live writer may move things between our looks: look again
@@ -141,4 +147,4 @@ def resolve_folder(folder: str | Path, is_complete: Callable[[Path], bool]) -> P
                 log.warning("could not rename %s into place (%s); reading it there", candidate, exc)
                 return candidate
             return folder
-    raise FileNotFoundError(f"{folder}: no such database folder")
+    raise MissingInputError(f"{folder}: no such database folder (nor an interrupted save of one)")

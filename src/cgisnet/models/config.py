@@ -94,6 +94,21 @@ class KPConvConfig:
             raise ValueError(f"{ups} upsamplings but only {strided} strided encoder blocks")
         if self.neighbor_limits is not None and len(self.neighbor_limits) != self.num_levels:
             raise ValueError(f"neighbor_limits needs {self.num_levels} entries")
+        self._check_sizes()
+
+    def _check_sizes(self) -> None:
+        """Counts >= 1 and lengths > 0: a zero here builds a network that computes nothing (or
+        divides by zero deep inside a convolution) instead of failing where it was set."""
+        if self.first_features_dim < 4:  # a bottleneck block is a quarter wide: 0 channels
+            raise ValueError(f"first_features_dim must be >= 4, got {self.first_features_dim}")
+        for name in ("num_kernel_points", "num_classes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("first_subsampling_dl_m", "conv_radius", "deform_radius", "kp_extent"):
+            if not getattr(self, name) > 0:  # `not >` also refuses NaN
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.neighbor_limits is not None and any(n < 1 for n in self.neighbor_limits):
+            raise ValueError(f"neighbor_limits must all be >= 1, got {self.neighbor_limits}")
 
     @property
     def num_levels(self) -> int:

@@ -35,6 +35,20 @@ class PlaceHeadConfig:
     negative_slope: float = 0.1
     """LeakyReLU slope of the projections."""
 
+    def __post_init__(self) -> None:
+        if self.num_clusters < 1 or self.out_dim < 1:
+            raise ValueError(
+                f"num_clusters and out_dim must be >= 1, got {self.num_clusters}, {self.out_dim}"
+            )
+        # The upper bound is the encoder's depth, checked by `with_level_dims`.
+        levels = self.levels
+        if not levels or any(lvl < 0 for lvl in levels) or len(set(levels)) != len(levels):
+            raise ValueError(
+                f"levels must be distinct level indices >= 0 (one at least), got {levels}"
+            )
+        if self.level_dims is not None and any(d < 1 for d in self.level_dims):
+            raise ValueError(f"level_dims must all be >= 1, got {self.level_dims}")
+
     @property
     def width(self) -> int:
         """Common width = the widest of the chosen levels."""

@@ -44,6 +44,14 @@ class ProtocolConfig:
     store_k: int = 10
     """How many ranked results per query are kept in results.json (for the report pages)."""
 
+    def __post_init__(self) -> None:
+        # The search asks for max(ks, store_k) places, so store_k need not reach max(ks); but
+        # a query with no stored place has no top-1 for the report to show.
+        if not self.ks or any(k < 1 for k in self.ks):
+            raise ValueError(f"ks must hold at least one rank, each >= 1, got {list(self.ks)}")
+        if self.store_k < 1:
+            raise ValueError(f"store_k must be >= 1, got {self.store_k}")
+
     def record(self, truth: GroundTruth) -> dict:
         """What results.json records of the protocol: these settings and the ground truth's
         thresholds (the database and success radii the builder applied)."""

@@ -59,7 +59,7 @@ _REQUIRED = {
     "keyframes": dict,
     "queries": list,
 }
-_QUERY_KEYS = ("id", "retrieved", "descriptor_l2", "success")
+_QUERY_KEYS = ("id", "retrieved", "descriptor_l2", "success", "answerable")
 
 
 def peak_memory_mib() -> float:
@@ -173,12 +173,62 @@ def validate_results(results: Any, path: str | Path = "<results>") -> None:
         )
     known = results["keyframes"]
     for n, q in enumerate(results["queries"]):
-        if not isinstance(q, dict) or any(key not in q for key in _QUERY_KEYS):
-            raise FormatError(path, f"queries[{n}]", f"an object with keys {list(_QUERY_KEYS)}")
-        if not len(q["retrieved"]) == len(q["success"]) == len(q["descriptor_l2"]):
-            raise FormatError(path, f"queries[{n}]", "retrieved/success/descriptor_l2 alike long")
-        if known and any(i not in known for i in [q["id"], *q["retrieved"]]):
-            raise FormatError(path, f"queries[{n}]", "ids listed under keyframes")
+        _validate_query(q, f"queries[{n}]", known, path)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _is_rank(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 1
+
+
+# What the report reads of a query entry: (field, test of the value, what was expected).
+_QUERY_FIELDS = (
+    ("id", lambda v: isinstance(v, str), "a keyframe id (string)"),
+    ("retrieved", lambda v: isinstance(v, list) and all(isinstance(i, str) for i in v),
+     "a list of keyframe ids"),
+    ("success", lambda v: isinstance(v, list) and all(isinstance(b, bool) for b in v),
+     "a list of booleans"),
+    ("descriptor_l2", lambda v: isinstance(v, list) and all(map(_is_number, v)),
+     "a list of numbers"),
+    ("answerable", lambda v: isinstance(v, bool), "a boolean"),
+)  # fmt: skip
+
+
+def _validate_query(q: Any, where: str, known: dict, path: str | Path) -> None:
+    """One entry of `queries`: the fields the report reads, with their types and lengths (a
+    null or a string there would crash the report with a TypeError far from the file)."""
+    if not isinstance(q, dict) or any(key not in q for key in _QUERY_KEYS):
+        raise FormatError(path, where, f"an object with keys {list(_QUERY_KEYS)}")
+    for key, ok, expected in _QUERY_FIELDS:
+        if not ok(q[key]):
+            raise FormatError(path, f"{where}.{key}", expected, _shown(q[key]))
+    if not len(q["retrieved"]) == len(q["success"]) == len(q["descriptor_l2"]):
+        raise FormatError(path, where, "retrieved/success/descriptor_l2 alike long")
+    centroid_m = q.get("centroid_m")
+    if centroid_m is not None:
+        if not isinstance(centroid_m, list) or not all(
+            c is None or _is_number(c) for c in centroid_m
+        ):
+            raise FormatError(path, f"{where}.centroid_m", "a list of numbers or nulls",
+                              _shown(centroid_m))  # fmt: skip
+        if len(centroid_m) != len(q["retrieved"]):
+            raise FormatError(path, f"{where}.centroid_m", "one per retrieved",
+                              f"{len(centroid_m)} for {len(q['retrieved'])}")  # fmt: skip
+    rank = q.get("first_correct_rank")
+    if rank is not None and not _is_rank(rank):
+        raise FormatError(path, f"{where}.first_correct_rank", "an integer >= 1 or null",
+                          _shown(rank))  # fmt: skip
+    if known and any(i not in known for i in [q["id"], *q["retrieved"]]):
+        raise FormatError(path, where, "ids listed under keyframes")
+
+
+def _shown(value: Any) -> str:
+    """A found value as an error shows it: as JSON, cut short."""
+    text = json.dumps(value)
+    return text if len(text) <= 40 else f"{text[:37]}..."
 
 
 def top1_failures(results: dict) -> dict[str, int]:

@@ -8,9 +8,9 @@ item 9). Presets are data; every variant derives from `default` with `dataclasse
 | `no_geometry` | only levels 2, 3, 4 feed the head | yes (colour) |
 | `no_semantics` | no stage 1: the encoder is trained by the place loss alone (no cache) | no |
 | `fixed_density` | 4,096 points, no colour (as PointNetVLAD / MinkLoc3D inputs) | yes (no colour) |
-| `demo` | small CPU run on the synthetic world (`cgisnet demo`): 2 rescan negatives, no size quota | yes (stage-1 demo) |
-| `demo_no_semantics` | the no-semantics variant at demo size | no |
-| `bench` | `cgisnet bench`: the demo's rules, every anchor once per epoch, 4 epochs, LR × 0.9 | yes (stage-1 bench) |
+| `demo` | small CPU run on the synthetic world (`cgisnet demo`): 2 rescan negatives, no size quota, 6 epochs × 128 tuples, no input variation | yes (stage-1 demo) |
+| `demo_no_semantics` | the no-semantics variant at demo size (1 epoch × 32 tuples) | no |
+| `bench` | `cgisnet bench`: the demo's rules with the official input variation (4 cached draws), every anchor once per epoch, 4 epochs, LR × 0.9 | yes (stage-1 bench) |
 | `bench_no_semantics`, `bench_no_colour`, `bench_no_geometry`, `bench_fixed_density` | the variants at bench size | as their paper presets |
 
 Every preset starts NetVLAD's clusters from k-means of the training points (`head_init`); the
@@ -39,6 +39,12 @@ class LossConfig:
     second_margin: float = 0.2
     """β of the quadruplet (n*) term."""
 
+    def __post_init__(self) -> None:
+        if self.margin < 0 or self.second_margin < 0:  # a negative margin rewards confusion
+            raise ValueError(
+                f"margin and second_margin must be >= 0, got {self.margin}, {self.second_margin}"
+            )
+
 
 @dataclass(frozen=True)
 class AdamConfig:
@@ -50,6 +56,14 @@ class AdamConfig:
     """Adam weight decay (coupled L2, as torch.optim.Adam; not AdamW)."""
     lr_decay: float = 0.9
     """Learning rate × this after every epoch."""
+
+    def __post_init__(self) -> None:
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not self.weight_decay >= 0:
+            raise ValueError(f"weight_decay must be >= 0, got {self.weight_decay}")
+        if not 0 < self.lr_decay <= 1:
+            raise ValueError(f"lr_decay must be in (0, 1], got {self.lr_decay}")
 
 
 @dataclass(frozen=True)
@@ -67,6 +81,12 @@ class CacheConfig:
     variants: int = 4
     """With `train_variation`: training draws cached per train keyframe (each its own point
     subset and grid rotation); a step picks one of them at random for each cloud."""
+
+    def __post_init__(self) -> None:
+        if self.chunk_keyframes < 1:
+            raise ValueError(f"chunk_keyframes must be >= 1, got {self.chunk_keyframes}")
+        if self.variants < 1:
+            raise ValueError(f"variants must be >= 1, got {self.variants}")
 
 
 @dataclass(frozen=True)
@@ -94,6 +114,13 @@ class HeadInitConfig:
     """Training keyframes (evaluation inputs, evenly spaced) whose points feed the k-means."""
     rows_per_level: int = 16384
     """Points drawn per head level from those clouds."""
+
+    def __post_init__(self) -> None:
+        if self.sample_clouds < 1 or self.rows_per_level < 1:
+            raise ValueError(
+                f"sample_clouds and rows_per_level must be >= 1, got {self.sample_clouds}, "
+                f"{self.rows_per_level}"
+            )
 
 
 @dataclass(frozen=True)
@@ -133,10 +160,15 @@ class PlaceConfig:
     def __post_init__(self) -> None:
         if self.encoder.train and self.cache.enabled:
             raise ValueError("encoder.train (w/o semantics) cannot cache the encoder taps")
-        if not self.head.levels or self.tuples_per_step < 1 or self.batch_clouds < 1:
-            raise ValueError("need head levels, tuples_per_step >= 1 and batch_clouds >= 1")
-        if self.cache.variants < 1:
-            raise ValueError(f"cache.variants must be >= 1, got {self.cache.variants}")
+        if self.tuples_per_step < 1 or self.batch_clouds < 1:  # head levels: PlaceHeadConfig
+            raise ValueError(
+                f"need tuples_per_step >= 1 and batch_clouds >= 1, got {self.tuples_per_step}, "
+                f"{self.batch_clouds}"
+            )
+        if self.max_tuples_per_epoch is not None and self.max_tuples_per_epoch < 1:
+            raise ValueError(  # 0 tuples: an epoch that trains nothing, silently
+                f"max_tuples_per_epoch must be >= 1 or null, got {self.max_tuples_per_epoch}"
+            )
 
 
 _DEFAULT = PlaceConfig(tuples=TupleConfig(size_quota=OFFICIAL_SIZE_QUOTA))  # the official rules
@@ -148,7 +180,7 @@ _DEMO = replace(
     optimiser=AdamConfig(lr=1e-3),
     tuples_per_step=4,
     max_tuples_per_epoch=128,
-    cache=CacheConfig(variants=2),
+    train_variation=False,  # the variation's cache doubles the encoder passes (15-minute demo)
     loop=LoopConfig(epochs=6),
 )
 
@@ -156,6 +188,7 @@ _BENCH = replace(
     _DEMO,
     name="CGiS-Net (bench)",
     max_tuples_per_epoch=None,  # every anchor once per epoch, as the official sampler
+    train_variation=True,
     cache=CacheConfig(variants=4),
     optimiser=AdamConfig(lr=1e-3, lr_decay=0.9),
     loop=LoopConfig(epochs=4),
@@ -188,7 +221,7 @@ PRESETS: dict[str, PlaceConfig] = {
     **_ablations(_DEFAULT, ""),
     "no_semantics": replace(_DEFAULT, name="CGiS-Net (w/o semantics)", **_NO_TRAINED_ENCODER),
     "demo": _DEMO,
-    "demo_no_semantics": _small_no_semantics(_DEMO, "demo", tuples=64, epochs=1),
+    "demo_no_semantics": _small_no_semantics(_DEMO, "demo", tuples=32, epochs=1),
     "bench": _BENCH,
     "bench_no_semantics": _small_no_semantics(_BENCH, "bench", tuples=128, epochs=2),
     **{f"bench_{k}": v for k, v in _ablations(_BENCH, "bench, ").items()},

@@ -4,6 +4,7 @@
 |---|---|---|
 | `paper` | `models.config.PRESETS["paper"]` | SPEC B.3: SGD 1e-2 / 0.98, wd 1e-3, × 0.1 per 150 epochs, 500 epochs, batch ≈ 8 |
 | `small` | `models.config.PRESETS["small"]` | CPU minutes on the synthetic world (`cgisnet demo`): 8 cm grid, short epochs |
+| `demo` | `models.config.PRESETS["small"]` | `cgisnet demo`: `small` for 6 epochs, validated every 2nd (the 15-minute demo) |
 | `bench` | `models.config.PRESETS["small"]` | `cgisnet bench`: `small` trained longer (20 epochs, LR × 0.95 per epoch) |
 
 The learning rate, momentum, weight decay and clipping of `small` are the paper's (they learn on
@@ -39,6 +40,18 @@ class SGDConfig:
     grad_clip_value: float | None = 100.0
     """Clip gradients by value (`clip_grad_value_`); None = no clipping."""
 
+    def __post_init__(self) -> None:
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not 0 <= self.momentum < 1:  # momentum 1 never forgets a gradient: the steps diverge
+            raise ValueError(f"momentum must be in [0, 1), got {self.momentum}")
+        if not self.weight_decay >= 0:
+            raise ValueError(f"weight_decay must be >= 0, got {self.weight_decay}")
+        if not 0 < self.lr_decay_per_epoch <= 1:
+            raise ValueError(f"lr_decay_per_epoch must be in (0, 1], got {self.lr_decay_per_epoch}")
+        if self.grad_clip_value is not None and not self.grad_clip_value > 0:
+            raise ValueError(f"grad_clip_value must be > 0 or null, got {self.grad_clip_value}")
+
 
 @dataclass(frozen=True)
 class SegmentationBatchConfig:
@@ -61,6 +74,10 @@ class SegmentationBatchConfig:
             raise ValueError(f"epoch_steps must be >= 1 or null, got {self.epoch_steps}")
         if self.batch_num < 1 or self.calibration_clouds < 1:
             raise ValueError("need batch_num >= 1 and calibration_clouds >= 1")
+        if not 0 < self.neighbor_untouched_ratio <= 1:
+            raise ValueError(
+                f"neighbor_untouched_ratio must be in (0, 1], got {self.neighbor_untouched_ratio}"
+            )
 
 
 @dataclass(frozen=True)
@@ -85,6 +102,10 @@ class SegmentationConfig:
     loop: LoopConfig = field(default_factory=lambda: LoopConfig(epochs=500, checkpoint_every=50))
     """Epochs, checkpoints, CPU use; `loop.seed` seeds the batch order and calibration subset."""
 
+    def __post_init__(self) -> None:
+        if self.loop.epochs < 1:  # stage 1 validates no untrained network: 0 epochs write nothing
+            raise ValueError(f"loop.epochs must be >= 1 for stage 1, got {self.loop.epochs}")
+
     def resolved_network(self) -> KPConvConfig:
         """The network with the input width of `input.use_colour`."""
         return replace(self.network, in_features_dim=self.input.in_features_dim)
@@ -102,6 +123,11 @@ _SMALL = SegmentationConfig(
 PRESETS: dict[str, SegmentationConfig] = {
     "paper": SegmentationConfig(network=NETWORKS["paper"]),
     "small": _SMALL,
+    "demo": replace(
+        _SMALL,
+        name="stage 1 (demo)",
+        loop=replace(_SMALL.loop, epochs=6, val_every=2),  # a validation pass costs 1/3 epoch
+    ),
     "bench": replace(
         _SMALL,
         name="stage 1 (bench)",
