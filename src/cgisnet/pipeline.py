@@ -18,6 +18,7 @@ started again completes the job with the same result:
 from __future__ import annotations
 
 import logging
+import resource
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -48,7 +49,7 @@ class PipelineConfig:
     """Crop recipe of the build ("official" or "visible")."""
     device: str = "auto"
     """Training / inference device."""
-    stage1_preset: str = "small"
+    stage1_preset: str = "demo"
     """Stage-1 preset (`cgisnet train-segmentation --preset`)."""
     stage2_preset: str = "demo"
     """Stage-2 preset of CGiS-Net (`cgisnet train-place --preset`)."""
@@ -65,11 +66,20 @@ class PipelineConfig:
     """Name of the run in its log lines."""
 
 
+def cpu_seconds() -> float:
+    """CPU time (user + system) of this process and of its finished children (build workers,
+    data-loader workers). Beside other load a step's wall time grows, its CPU time barely does."""
+    me, children = (resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+    return me.ru_utime + me.ru_stime + children.ru_utime + children.ru_stime
+
+
 class _Steps:
-    """Numbered, timed steps with one log line each; remembers each step's seconds."""
+    """Numbered, timed steps with one log line each; remembers each step's wall and CPU seconds."""
 
     def __init__(self, title: str, total: int) -> None:
-        self.title, self.total, self.number, self.seconds = title, total, 0, {}
+        self.title, self.total, self.number = title, total, 0
+        self.seconds: dict[str, float] = {}
+        self.cpu_seconds: dict[str, float] = {}
 
     def __call__(self, name: str):
         self.number += 1
@@ -82,14 +92,15 @@ class _Timer:
         self.steps, self.name = steps, name
 
     def __enter__(self) -> None:
-        self.start = time.perf_counter()
+        self.start, self.start_cpu = time.perf_counter(), cpu_seconds()
 
     def __exit__(self, *exc) -> None:
         if exc[0] is None:
             s = self.steps
             s.seconds[self.name] = time.perf_counter() - self.start
-            log.info("%s %d/%d: %s done in %.0f s", s.title, s.number, s.total, self.name,
-                     s.seconds[self.name])  # fmt: skip
+            s.cpu_seconds[self.name] = cpu_seconds() - self.start_cpu
+            log.info("%s %d/%d: %s done in %.0f s (CPU %.0f s)", s.title, s.number, s.total,
+                     self.name, s.seconds[self.name], s.cpu_seconds[self.name])  # fmt: skip
 
 
 def _preset(presets: dict, name: str, what: str):
@@ -116,7 +127,8 @@ def stage2_runs(cfg: PipelineConfig) -> dict[str, str]:
 
 
 def run_pipeline(cfg: PipelineConfig) -> dict:
-    """Run every step; returns {"results": {split: {method: path}}, "seconds": {step: s}}."""
+    """Run every step; returns {"results": {split: {method: path}}, "seconds": {step: s},
+    "cpu_seconds": {step: s}, "report": path}."""
     from cgisnet.scannetpr.cli import PRESETS as BUILD_PRESETS
     from cgisnet.scannetpr.cli import format_summary
     from cgisnet.scannetpr.pipeline import run_build
@@ -128,7 +140,7 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     world = cfg.scans if cfg.scans is not None else out / "world"
     build = out / "scannetpr"
     steps = _Steps(cfg.title, 5 + len(runs) + len(cfg.splits) + bool(cfg.results_md))
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), cpu_seconds()
     with steps("synthetic world" if cfg.scans is None else f"scans from {cfg.scans}"):
         if cfg.scans is None:
             synth = SynthConfig(scenes=cfg.scenes, scans_per_scene=cfg.scans_per_scene,
@@ -152,8 +164,9 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
 
             write_results_doc(cfg.results_md, results, {m: out / "runs" / m for m in runs},
                               dict(steps.seconds), _about(cfg, runs, build))  # fmt: skip
-    _summary(cfg, results, report_md, time.perf_counter() - start)
-    return {"results": results, "seconds": steps.seconds, "report": report_md}
+    _summary(cfg, results, report_md, time.perf_counter() - start, cpu_seconds() - start_cpu)
+    return {"results": results, "seconds": steps.seconds, "cpu_seconds": steps.cpu_seconds,
+            "report": report_md}  # fmt: skip
 
 
 def _train(cfg: PipelineConfig, build: Path, runs: dict[str, str], steps: _Steps) -> dict:
@@ -219,16 +232,18 @@ def _about(cfg: PipelineConfig, runs: dict[str, str], build: Path) -> list[str]:
     ]
 
 
-def _summary(cfg: PipelineConfig, results: dict, report_md: Path, seconds: float) -> None:
+def _summary(cfg: PipelineConfig, results: dict, report_md: Path, seconds: float,
+             cpu: float) -> None:  # fmt: skip
     from cgisnet.retrieval.results import read_results
 
     first = cfg.splits[0]
     recalls = {n: read_results(p)["recall_at_k"] for n, p in results[first].items()}
     figures = [str(p) for p in sorted(report_md.parent.rglob("*.png")) if "thumbs" not in p.parts]
     log.info(
-        "%s: done in %.0f s. %s Recall@1: %s. Table: %s, figures: %s", cfg.title, seconds,
-        first.capitalize(), ", ".join(f"{n} {100 * r['1']:.1f}%" for n, r in recalls.items()),
-        report_md, ", ".join(figures),
+        "%s: done in %.0f s (CPU %.0f s). %s Recall@1: %s. Table: %s, figures: %s", cfg.title,
+        seconds, cpu, first.capitalize(),
+        ", ".join(f"{n} {100 * r['1']:.1f}%" for n, r in recalls.items()), report_md,
+        ", ".join(figures),
     )  # fmt: skip
     if cfg.results_md is not None:
         log.info("%s: results document %s", cfg.title, cfg.results_md)
