@@ -1,38 +1,19 @@
-"""A scan's reconstruction with an account of its labels: where they came from, how many vertices
-carry one, and how many of those map to nothing (a raw category the tsv does not know, an id that is
-no NYU40 class).
+"""The account of a scan's labels (`LabelAudit`): where they came from, how many vertices carry one,
+and how many of those map to nothing (a raw category the tsv does not know, an id that is no NYU40
+class), with the check that refuses labels leaving no ScanNet-20 point.
 
-The sources and their order are those of `reconstruction.load_reconstruction` (segs + aggregation
-with the tsv, then `<scan>_vh_clean_2.labels.ply`); this loader also says what it found, so the
-builder can count, warn and refuse instead of storing clouds whose every point is silently ignored.
-It keeps vertices with NaN coordinates (the builder drops and counts them) and carries labels to the
-finite ones only.
+`reconstruction.load_reconstruction` makes it while reading the labels (the one label-source order),
+so the builder can count, warn and refuse instead of storing clouds whose every point is silently
+ignored.
 """
 
 from __future__ import annotations
 
-import logging
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-from scipy.spatial import cKDTree
-
 from cgisnet.io.errors import FormatError
-from cgisnet.io.labels import IGNORED_LABEL, NUM_NYU40
-from cgisnet.scannet.annotations import read_aggregation, read_segs
-from cgisnet.scannet.labels import (
-    BENCHMARK_NYU40_IDS,
-    TSV_FILE_NAME,
-    LabelMap,
-    to_benchmark_nyu40,
-    unmapped_vertices,
-    vertex_nyu40,
-)
-from cgisnet.scannet.mesh import read_labels_ply, read_mesh_vertices
-from cgisnet.scannet.reconstruction import Reconstruction, ScanFiles
-
-log = logging.getLogger(__name__)
+from cgisnet.io.labels import NUM_NYU40
 
 UNMAPPED_WARN_FRACTION = 0.5
 """A scan is warned about when more than this fraction of its labelled vertices map to nothing."""
@@ -94,87 +75,3 @@ class LabelAudit:
         else:
             found = "no labelled vertex"
         raise FormatError(self.source, field, f"{expected} on ScanNet-20 classes", found)
-
-
-def load_audited_reconstruction(
-    files: ScanFiles, resolution: str, label_map: LabelMap | None
-) -> tuple[Reconstruction, LabelAudit]:
-    """The mesh of `resolution` (NaN vertices kept) with 20-set labels, and their account."""
-    xyz, rgb = read_mesh_vertices(files.mesh(resolution), allow_nonfinite=True)
-    if files.has_json_labels(resolution) and label_map is not None:
-        nyu40, audit = _json_labels(files, resolution, len(xyz), label_map)
-    elif files.labels_ply.is_file():
-        if files.has_json_labels(resolution):
-            log.warning(
-                "%s: no %s found; labels come from %s",
-                files.scan_id,
-                TSV_FILE_NAME,
-                files.labels_ply.name,
-            )
-        nyu40, audit = _ply_labels(files, xyz)
-    else:
-        unlabelled = LabelAudit(unlabelled=_why_unlabelled(files, resolution))
-        return Reconstruction(xyz, rgb, None), unlabelled
-    benchmark = to_benchmark_nyu40(nyu40)
-    audit = replace(audit, benchmark_points=int((benchmark != IGNORED_LABEL).sum()))
-    return Reconstruction(xyz, rgb, benchmark), audit
-
-
-def _json_labels(
-    files: ScanFiles, resolution: str, num_vertices: int, label_map: LabelMap
-) -> tuple[np.ndarray, LabelAudit]:
-    segs_path, aggregation = files.segs(resolution), files.aggregation(resolution)
-    seg_indices = read_segs(segs_path)
-    if len(seg_indices) != num_vertices:
-        raise FormatError(
-            segs_path,
-            "segIndices",
-            f"{num_vertices} entries (one per vertex of {files.mesh(resolution).name})",
-            f"{len(seg_indices)}",
-        )
-    groups = read_aggregation(aggregation)
-    labelled, unmapped, categories = unmapped_vertices(seg_indices, groups, label_map)
-    nyu40 = vertex_nyu40(seg_indices, groups, label_map, keep_nyu40=BENCHMARK_NYU40_IDS)
-    audit = LabelAudit(
-        source=aggregation,
-        table=label_map.source or Path(TSV_FILE_NAME),
-        labelled_points=int(labelled.sum()),
-        unmapped_points=int(unmapped.sum()),
-        unmapped_labels=tuple(categories[:MAX_EXAMPLES]),
-    )
-    return nyu40, audit
-
-
-def _ply_labels(files: ScanFiles, xyz: np.ndarray) -> tuple[np.ndarray, LabelAudit]:
-    """Ids of the labels PLY per vertex of `xyz`: as they are on the same vertices, else carried
-    from the nearest labelled vertex (non-finite vertices get 0)."""
-    label_xyz, _, label_ids = read_labels_ply(files.labels_ply)
-    if len(label_xyz) == 0:
-        raise FormatError(files.labels_ply, "vertex", "at least one labelled vertex", "0")
-    if label_xyz.shape == xyz.shape and np.allclose(label_xyz, xyz, atol=1e-6, equal_nan=True):
-        ids = label_ids
-    else:
-        finite = np.isfinite(xyz).all(axis=1)
-        ids = np.zeros(len(xyz), label_ids.dtype)
-        _, nearest = cKDTree(label_xyz).query(xyz[finite], k=1, workers=-1)
-        ids[finite] = label_ids[nearest]
-    no_class = ids > NUM_NYU40
-    audit = LabelAudit(
-        source=files.labels_ply,
-        labelled_points=int((ids != IGNORED_LABEL).sum()),
-        unmapped_points=int(no_class.sum()),
-        unmapped_labels=tuple(str(i) for i in np.unique(ids[no_class])[:MAX_EXAMPLES]),
-    )
-    return ids, audit
-
-
-def _why_unlabelled(files: ScanFiles, resolution: str) -> str | None:
-    """Why a scan with some annotation files has no labels; None when it has none at all."""
-    segs, aggregation = files.segs(resolution), files.aggregation(resolution)
-    if segs.is_file() and aggregation.is_file():
-        return f"no {TSV_FILE_NAME} to map the categories of {aggregation.name}"
-    if segs.is_file():
-        return f"{aggregation.name} is missing (its segments {segs.name} are there)"
-    if aggregation.is_file():
-        return f"{segs.name} is missing (its aggregation {aggregation.name} is there)"
-    return None

@@ -290,6 +290,9 @@ class Scan:
         has_json = any(self.files.has_json_labels(r) for r in ("high", "low"))
         return has_json and self.label_map is not None
 
-    def reconstruction(self, resolution: str = "high") -> Reconstruction:
-        """Mesh vertices (`high`: `_vh_clean.ply`, `low`: `_vh_clean_2.ply`) with 20-set labels."""
-        return load_reconstruction(self.files, resolution, self.label_map)
+    def reconstruction(
+        self, resolution: str = "high", allow_nonfinite: bool = False
+    ) -> Reconstruction:
+        """Mesh vertices (`high`: `_vh_clean.ply`, `low`: `_vh_clean_2.ply`) with 20-set labels and
+        their audit (`Reconstruction.audit`); NaN vertices are kept only with `allow_nonfinite`."""
+        return load_reconstruction(self.files, resolution, self.label_map, allow_nonfinite)

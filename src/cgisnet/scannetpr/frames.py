@@ -52,7 +52,8 @@ class FrameOutcome:
     skip: str | None = None
     """`invalid_pose`, `corrupt_frame` or `empty_crop` when skipped."""
     detail: str = ""
-    """For a corrupt frame: the error naming the file."""
+    """For a corrupt frame, or an invalid pose read from a bad pose file: the error naming the
+    file."""
 
 
 @dataclass
@@ -81,7 +82,6 @@ class ScanFrames:
         cls, scan_dir: str | Path, cfg: BuildConfig, label_map_path: Path | None = None
     ) -> ScanFrames:
         from cgisnet.scannet import Scan  # the only package that knows ScanNet's formats
-        from cgisnet.scannet.label_audit import load_audited_reconstruction
 
         scan = Scan(Path(scan_dir), label_map_path)
         try:
@@ -91,9 +91,7 @@ class ScanFrames:
         if len(ids) == 0:
             raise ScanError(f"no frames in {scan_dir}")
         try:
-            recon, audit = load_audited_reconstruction(
-                scan.files, cfg.reconstruction, scan.label_map
-            )
+            recon = scan.reconstruction(cfg.reconstruction, allow_nonfinite=True)  # NaNs counted
         except INPUT_ERRORS as exc:
             raise ScanError(f"no reconstruction ({cfg.reconstruction} resolution): {exc}") from exc
         if len(recon.xyz) == 0:
@@ -112,7 +110,7 @@ class ScanFrames:
             labels=np.asarray(labels, np.int32),
             has_labels=recon.nyu40 is not None,
             depth_camera=_depth_camera(scan),
-            label_audit=audit,
+            label_audit=recon.audit,
             nonfinite_vertices=int(len(finite) - finite.sum()),
         )
 
@@ -120,14 +118,16 @@ class ScanFrames:
         """The keyframe-style cloud of one frame, or why it is skipped."""
         pose = self.poses[frame]
         if not is_valid_pose(pose):
-            return FrameOutcome(frame, pose, None, SKIP_INVALID_POSE)
+            detail = self.scan.unreadable_poses.get(frame, "")  # which pose file was bad, if any
+            return FrameOutcome(frame, pose, None, SKIP_INVALID_POSE, detail)
         try:
             depth_m = _depth_m(self.scan, frame)
         except INPUT_ERRORS as exc:
             log.warning("scan %s frame %d skipped: %s", self.scan.scan_id, frame, exc)
             return FrameOutcome(frame, pose, None, SKIP_CORRUPT_FRAME, str(exc))
-        intr = _intrinsics_for(self.depth_camera, depth_m.shape)
-        cloud = crop_frame(self.xyz, self.rgb, self.labels, pose, depth_m, intr, self.cfg)
+        cloud = crop_frame(
+            self.xyz, self.rgb, self.labels, pose, depth_m, self.depth_camera, self.cfg
+        )
         if cloud is None:
             return FrameOutcome(frame, pose, None, SKIP_EMPTY_CROP)
         return FrameOutcome(frame, pose, cloud)
@@ -160,36 +160,15 @@ def stored_cloud(cloud: FrameCloud) -> Cloud:
 
 
 def _depth_m(scan, frame: int) -> np.ndarray:
-    """Depth (metres, float32, 0 = missing) of one frame; raises on a corrupt or missing file."""
-    if scan.source == "export":  # depth only: no need to decode the colour image
-        from cgisnet.scannet import read_depth_mm
-
-        depth = read_depth_mm(scan.scan_dir, frame).astype(np.float32) / np.float32(1000.0)
-    else:
-        depth = np.asarray(scan.frame(frame).depth_m)
-    if depth.ndim != 2 or depth.size == 0:
-        raise InputError(f"frame {frame}: depth has shape {depth.shape}, expected (H, W)")
-    return depth
+    """Depth (metres, float32, 0 = missing) of one frame at the depth camera's size (decoding no
+    colour); raises on a corrupt or missing file or an image of another size (a FormatError naming
+    the image: rescaling the camera to it would stretch it unevenly)."""
+    return scan.depth_mm(frame).astype(np.float32) / np.float32(1000.0)
 
 
 def _depth_camera(scan) -> Intrinsics:
-    """The depth camera; if the scan's first depth image is unreadable (so its size is unknown),
-    the intrinsic files alone (each frame is then rescaled to its own size)."""
+    """The depth camera at the size of the scan's depth images (`Scan.depth_intrinsics`)."""
     try:
         return scan.depth_intrinsics
     except INPUT_ERRORS as exc:
-        from cgisnet.scannet import read_intrinsics
-
-        log.debug("%s: depth camera from intrinsic files only (%s)", scan.scan_id, exc)
-        try:
-            return read_intrinsics(scan.scan_dir)[1]
-        except INPUT_ERRORS as exc2:
-            raise ScanError(f"no depth camera: {exc2}") from exc2
-
-
-def _intrinsics_for(intr: Intrinsics, shape: tuple[int, int]) -> Intrinsics:
-    """The depth camera at the depth map's actual resolution (a resized export is rescaled)."""
-    height, width = shape
-    if (intr.width, intr.height) == (width, height):
-        return intr
-    return intr.scaled(width, height)
+        raise ScanError(f"no depth camera: {exc}") from exc

@@ -7,7 +7,7 @@ side, but never two copies of one shard, nor shards cut another way (their scans
 nor a whole build beside them.
 
 A lock belongs to the open file, not to a process: the build's worker processes hold copies of the
-descriptors (`scannetpr.workers`), so the folder stays locked until the build *and* every worker it
+descriptors (`io.workers`), so the folder stays locked until the build *and* every worker it
 started are gone. A re-run after `kill -9` therefore never races a worker still writing. Lock
 files hold their holder's pid and are removed by their last holder (a killed build leaves them
 behind, unlocked: the next build takes them over).

@@ -14,12 +14,12 @@ from cgisnet.io.errors import InputError
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import json_bytes, read_json_or_none, write_if_changed
 from cgisnet.io.layout import BuildLayout
+from cgisnet.io.workers import worker_pool
 from cgisnet.scannetpr.clouds import build_scan, damaged_clouds, is_up_to_date, scan_inputs
 from cgisnet.scannetpr.config import SEGMENTATION_SPLITS, BuildConfig
 from cgisnet.scannetpr.fingerprint import tree_fingerprint
 from cgisnet.scannetpr.lock import BuildLock
 from cgisnet.scannetpr.manifest import finish_build
-from cgisnet.scannetpr.workers import worker_pool
 
 log = logging.getLogger(__name__)
 
@@ -256,7 +256,7 @@ class _ScanRun:
     tsv: Path | None
     frames_for: set[str]
     lock_fds: list[int]
-    """The build's locks, held open by every worker too (`scannetpr.workers`)."""
+    """The build's locks, held open by every worker too (`io.workers`)."""
 
     def _args(self, scan: str, force: bool) -> tuple:
         return (self.dirs[scan], self.out, self.cfg, self.tsv, force, scan in self.frames_for)

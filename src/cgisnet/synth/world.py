@@ -7,20 +7,19 @@ OUT/scannetv2-labels.combined.tsv    raw category → NYU40 for every category u
 OUT/scannetv2_{train,val,test}.txt   split lists (by scene)
 OUT/world.json                       seed, resolved config, per scene: room type, split, scans
 ```
-Scans are generated in parallel (`workers` processes); every scan draws from its own seed, so the
-bytes do not depend on the number of workers. A finished scan has a marker file written last;
-re-running skips finished scans unless `overwrite`.
+Scans are generated in parallel (`workers` processes, `io.workers`: they die with the command, so a
+killed run leaves none writing); every scan draws from its own seed, so the bytes do not depend on
+the number of workers. A finished scan has a marker file written last; re-running skips finished
+scans unless `overwrite` (and redoes a scan a killed run left half-written).
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import multiprocessing
 import shutil
 import time
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +27,7 @@ import numpy as np
 from tqdm import tqdm
 
 from cgisnet.io.jsonio import write_if_changed
+from cgisnet.io.workers import worker_pool
 from cgisnet.scannet import SPLITS, LabelRow, split_file_name, write_label_map, write_split
 from cgisnet.synth.capture import (
     IN_PROGRESS,
@@ -151,8 +151,8 @@ def generate_world(cfg: SynthConfig, out_dir: str | Path, overwrite: bool = Fals
     results: list[tuple[dict, bool]] = []
     bar = tqdm(total=len(tasks), desc="synth scans", unit="scan", leave=False)
     if cfg.workers > 1 and len(tasks) > 1:
-        context = multiprocessing.get_context("spawn")  # no fork of a threaded parent
-        with ProcessPoolExecutor(cfg.workers, mp_context=context) as pool:
+        # spawned workers that die with this process: a killed run leaves none writing scans
+        with worker_pool(cfg.workers) as pool:
             for r in pool.map(_run_job, tasks):
                 results.append(r)
                 bar.update()

@@ -1,9 +1,10 @@
-"""The build's worker processes: they die with the build, and they hold its output lock.
+"""Worker processes that die with the process that started them, and may hold its descriptors.
 
-A `kill -9` of the build leaves its workers behind unless they notice: on Linux the kernel kills
-them when the build dies (`prctl(PR_SET_PDEATHSIG, SIGKILL)`), and everywhere a watchdog thread
-exits a worker whose parent is gone. Each worker also holds copies of the build's lock descriptors
-(`scannetpr.lock`), so the output folder stays locked until the last of them has exited.
+A `kill -9` of a command leaves its pool's workers running unless they notice, and a re-run then
+races them over the same files. On Linux the kernel kills a worker when its parent dies
+(`prctl(PR_SET_PDEATHSIG, SIGKILL)`); everywhere a watchdog thread exits a worker whose parent is
+gone. A worker can also hold duplicates of some of the parent's descriptors for its whole life (the
+builder's lock files: the folder stays locked until the last worker has exited).
 """
 
 from __future__ import annotations
@@ -15,16 +16,17 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import reduction
 
 PR_SET_PDEATHSIG = 1
 """From <linux/prctl.h>."""
 WATCHDOG_PERIOD_S = 0.5
-"""How often a worker checks that the build that started it is still its parent."""
+"""How often a worker checks that the process that started it is still its parent."""
 
 _held_fds: list[int] = []
-"""Descriptors a worker keeps open for its whole life (the build's locks)."""
+"""Descriptors a worker keeps open for its whole life."""
 
 
 class InheritedFd:
@@ -42,22 +44,22 @@ def _received_fd(dup) -> int:
     return dup.detach()
 
 
-def worker_pool(workers: int, lock_fds: list[int]) -> ProcessPoolExecutor:
-    """A pool of `workers` processes that die with this one and hold `lock_fds` open."""
+def worker_pool(workers: int, inherited_fds: Sequence[int] = ()) -> ProcessPoolExecutor:
+    """A pool of `workers` spawned processes that die with this one and hold `inherited_fds` open."""
     # spawn: workers start clean (no inherited threads or locks from the parent)
     return ProcessPoolExecutor(
         max_workers=workers,
         mp_context=multiprocessing.get_context("spawn"),
         initializer=_start_worker,
-        initargs=(os.getpid(), [InheritedFd(fd) for fd in lock_fds]),
+        initargs=(os.getpid(), [InheritedFd(fd) for fd in inherited_fds]),
     )
 
 
-def _start_worker(parent_pid: int, lock_fds: list[int]) -> None:
-    _held_fds.extend(lock_fds)
+def _start_worker(parent_pid: int, fds: list[int]) -> None:
+    _held_fds.extend(fds)
     if sys.platform.startswith("linux"):
         _set_parent_death_signal(signal.SIGKILL)
-    if os.getppid() != parent_pid:  # the build died before the death signal was armed
+    if os.getppid() != parent_pid:  # the parent died before the death signal was armed
         os._exit(1)
     threading.Thread(
         target=_watch_parent, args=(parent_pid,), name="parent-watchdog", daemon=True
@@ -76,4 +78,4 @@ def _set_parent_death_signal(sig: int) -> None:
 def _watch_parent(parent_pid: int) -> None:
     while os.getppid() == parent_pid:
         time.sleep(WATCHDOG_PERIOD_S)
-    os._exit(1)  # orphaned: the build is gone, nothing this worker writes will be used
+    os._exit(1)  # orphaned: the parent is gone, nothing this worker writes will be used
