@@ -1,8 +1,8 @@
 """`cgisnet demo`: the whole pipeline on a small generated world, one command, minutes on a CPU.
 
-The steps are `cgisnet.pipeline`'s (world, build, stage 1, stage 2 for CGiS-Net and w/o semantics,
-evaluation on the test split with a histogram and random descriptors, report); `DEMO` is the
-demo's preset of `PipelineConfig`, and each flag below overrides one of its fields.
+The steps are `cgisnet.pipeline`'s: world, build, stage 1, stage 2 for CGiS-Net (and w/o semantics
+when asked), evaluation on the test split with a histogram and random descriptors, report. `DEMO`
+is the demo's preset of `PipelineConfig`; each flag below overrides one of its fields.
 """
 
 from __future__ import annotations
@@ -13,8 +13,10 @@ from pathlib import Path
 
 from cgisnet.pipeline import PipelineConfig, run_pipeline
 
-DEMO = PipelineConfig(out=Path("demo"), title="demo")
-"""The demo: 10 scenes × 3 scans, the `small` stage 1 and the `demo` stage-2 presets."""
+DEMO = PipelineConfig(out=Path("demo"), title="demo", no_semantics_preset=None)
+"""The demo: 10 scenes × 3 scans, the `demo` presets of both stages, CGiS-Net against the
+histogram and random descriptors (≤ 15 minutes on 2 cores). The w/o-semantics ablation is
+`--no-semantics-preset demo_no_semantics` (+1.5 min); `cgisnet bench` runs it at scale."""
 
 
 def add_pipeline_arguments(parser: argparse.ArgumentParser, d: PipelineConfig) -> None:

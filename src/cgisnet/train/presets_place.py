@@ -8,7 +8,7 @@ item 9). Presets are data; every variant derives from `default` with `dataclasse
 | `no_geometry` | only levels 2, 3, 4 feed the head | yes (colour) |
 | `no_semantics` | no stage 1: the encoder is trained by the place loss alone (no cache) | no |
 | `fixed_density` | 4,096 points, no colour (as PointNetVLAD / MinkLoc3D inputs) | yes (no colour) |
-| `demo` | small CPU run on the synthetic world (`cgisnet demo`): 2 rescan negatives, no size quota, 6 epochs × 128 tuples, no input variation | yes (stage-1 demo) |
+| `demo` | small CPU run on the synthetic world (`cgisnet demo`): 2 rescan negatives, no size quota, 5 epochs × 128 tuples, no input variation | yes (stage-1 demo) |
 | `demo_no_semantics` | the no-semantics variant at demo size (1 epoch × 32 tuples) | no |
 | `bench` | `cgisnet bench`: the demo's rules with the official input variation (4 cached draws), every anchor once per epoch, 4 epochs, LR × 0.9 | yes (stage-1 bench) |
 | `bench_no_semantics`, `bench_no_colour`, `bench_no_geometry`, `bench_fixed_density` | the variants at bench size | as their paper presets |
@@ -181,7 +181,7 @@ _DEMO = replace(
     tuples_per_step=4,
     max_tuples_per_epoch=128,
     train_variation=False,  # the variation's cache doubles the encoder passes (15-minute demo)
-    loop=LoopConfig(epochs=6),
+    loop=LoopConfig(epochs=5),
 )
 
 _BENCH = replace(
