@@ -143,3 +143,14 @@ def test_nan_point_in_a_binary_cloud(tmp_path):
     write_cloud_ply(path, xyz, np.zeros((4, 3), np.uint8), np.zeros(4, np.int32))
     with pytest.raises(FormatError, match="property x"):
         read_cloud_ply(path)
+
+
+@pytest.mark.parametrize("count", ["--1", "1-", "²", "0x10"])
+def test_an_element_count_that_is_no_integer_is_a_format_error(tmp_path, count):
+    path = tmp_path / "odd_count.ply"
+    path.write_bytes(
+        f"ply\nformat ascii 1.0\nelement vertex {count}\nproperty float x\nend_header\n".encode()
+        + b"1\n"
+    )
+    with pytest.raises(FormatError, match=r"odd_count\.ply"):
+        read_ply(path)

@@ -112,7 +112,7 @@ def _parse_lines(path: Path, lines: list[str], size: int) -> PlyHeader | None:
         keyword = words[0] if words else ""
         if keyword == "format" and len(words) == 3 and words[1] in FORMATS:
             fmt = words[1]
-        elif keyword == "element" and len(words) == 3 and words[2].lstrip("-").isdigit():
+        elif keyword == "element" and len(words) == 3 and _is_int(words[2]):
             elements.append((words[1], int(words[2]), []))
         elif keyword == "property" and elements and len(words) in (3, 5):
             types = tuple(words[2:4] if words[1] == "list" else words[1:2])
@@ -127,6 +127,12 @@ def _parse_lines(path: Path, lines: list[str], size: int) -> PlyHeader | None:
         if count < 0:
             raise FormatError(path, f"element {name} count", "a count >= 0", str(count))
     return PlyHeader(fmt, size, tuple(HeaderElement(n, c, tuple(p)) for n, c, p in elements))
+
+
+def _is_int(word: str) -> bool:
+    """An optionally signed decimal integer ("--1", "1-" and "²" are not)."""
+    digits = word.removeprefix("-")
+    return digits.isascii() and digits.isdigit()
 
 
 def _property(path: Path, element: str, name: str, types: tuple[str, ...]) -> HeaderProperty:
