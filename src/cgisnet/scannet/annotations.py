@@ -71,7 +71,7 @@ def read_aggregation(path: str | Path) -> list[SegGroup]:
         try:
             gid = int(g.get("id", k))
             oid = int(g.get("objectId", gid))
-        except (TypeError, ValueError) as e:
+        except (TypeError, ValueError, OverflowError) as e:  # OverflowError: int(inf)
             raise FormatError(path, f"{where}.id/objectId", "integers", str(e)) from e
         segments = _int_list(path, f"{where}.segments", g["segments"])
         groups.append(SegGroup(id=gid, object_id=oid, segments=segments, label=g["label"]))

@@ -154,6 +154,10 @@ def _ply_labels(files: ScanFiles, xyz: np.ndarray) -> tuple[np.ndarray, LabelAud
     label_xyz, _, label_ids = read_labels_ply(files.labels_ply)
     if len(label_xyz) == 0:
         raise FormatError(files.labels_ply, "vertex", "at least one labelled vertex", "0")
+    bad = ~np.isfinite(label_xyz).all(axis=1)
+    if bad.any():  # its labels are carried by position: a NaN position carries nothing
+        raise FormatError(files.labels_ply, "vertex x/y/z", "finite positions",
+                          f"{int(bad.sum())} of {len(label_xyz)} vertices non-finite")  # fmt: skip
     if label_xyz.shape == xyz.shape and np.allclose(label_xyz, xyz, atol=1e-6, equal_nan=True):
         ids = label_ids
     else:
