@@ -22,11 +22,12 @@ from cgisnet.scannetpr.ground_truth import ground_truth_document
 from cgisnet.scannetpr.tuples import ScanKeyframes, tuples_document
 
 
-def scan_keyframes(record: dict) -> ScanKeyframes:
+def scan_keyframes(scan: str, record: dict) -> ScanKeyframes:
+    """The keyframes of `scan` (its id comes from the split list: a record need not repeat it)."""
     kfs = record.get("keyframes", [])
     return ScanKeyframes(
-        scan=record["scan"],
-        scene=record.get("scene", record["scan"]),
+        scan=scan,
+        scene=record.get("scene", scan),
         frames=[int(k["frame"]) for k in kfs],
         centroids_world=np.array([k["centroid_world"] for k in kfs], np.float64).reshape(-1, 3),
     )
@@ -132,7 +133,7 @@ def finish_build(
         if write_if_changed(layout.resolve(layout.segmentation_rel(split)), json_bytes(doc, True)):
             written.append(layout.segmentation_rel(split))
     for split, scans in splits.items():
-        members = [scan_keyframes(records[s]) for s in scans]
+        members = [scan_keyframes(s, records[s]) for s in scans]
         tup = tuples_document(split, members, cfg.positive_m, cfg.negative_m)
         evals[split] = ground_truth_document(split, members, cfg.database_m, cfg.success_m)
         for name, doc in ((layout.tuples_rel(split), tup), (layout.eval_rel(split), evals[split])):
