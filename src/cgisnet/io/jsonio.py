@@ -73,6 +73,10 @@ def write_if_changed(path: str | Path, data: bytes) -> bool:
     return True
 
 
+JSON_LIMITS = "JSON within Python's limits (integers under 4300 digits, nesting under ~1000 deep)"
+"""What `json.loads` refuses in valid JSON (a ValueError, a RecursionError), as errors say it."""
+
+
 def read_json(path: str | Path, what: str = "a JSON file") -> Any:
     """Read a JSON artifact; a missing file is a MissingInputError, a malformed one a
     FormatError (both name the file)."""
@@ -89,6 +93,8 @@ def read_json(path: str | Path, what: str = "a JSON file") -> Any:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise FormatError(path, f"line {exc.lineno}", "valid JSON", exc.msg) from exc
+    except (ValueError, RecursionError) as exc:  # valid JSON past Python's limits
+        raise FormatError(path, "content", JSON_LIMITS, str(exc)[:120]) from None
 
 
 def read_json_or_none(path: str | Path) -> Any:

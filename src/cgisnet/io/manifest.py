@@ -4,7 +4,6 @@ artifacts are — the entry point of every step after the build (`Manifest.read(
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -16,8 +15,13 @@ from cgisnet.io.artifacts import (
     GroundTruth,
     PlaceTuples,
     SegmentationCloud,
+    checked_keyframe,
+    checked_positive,
+    checked_str,
+    field_of,
     require_format,
     segmentation_clouds,
+    shown,
 )
 from cgisnet.io.errors import FormatError, InputError, MissingInputError
 from cgisnet.io.jsonio import read_json
@@ -49,27 +53,14 @@ class Keyframe:
 
     @classmethod
     def from_json(cls, entry: Any, path: Path, where: str) -> Keyframe:
-        if not isinstance(entry, Mapping):
-            raise FormatError(path, where, "a keyframe object", type(entry).__name__)
-        try:
-            return cls(
-                id=str(entry["id"]),
-                split=str(entry["split"]),
-                scene=str(entry.get("scene", entry["scan"])),
-                scan=str(entry["scan"]),
-                frame=int(entry["frame"]),
-                index=int(entry["index"]),
-                cloud=str(entry["cloud"]),
-                centroid_world=np.asarray(entry["centroid_world"], np.float64).reshape(3),
-                camera_centre=np.asarray(entry["camera_centre"], np.float64).reshape(3),
-                pose=np.asarray(entry["pose"], np.float64).reshape(4, 4),
-                num_points=int(entry["num_points"]),
-                recipe=str(entry.get("recipe", "")),
-            )
-        except KeyError as exc:
-            raise FormatError(path, f"{where}.{exc.args[0]}", "present", "missing") from None
-        except (TypeError, ValueError) as exc:
-            raise FormatError(path, where, "a keyframe record", str(exc)) from None
+        """A manifest entry, every field checked (`checked_keyframe` + id, split, scene, scan)."""
+        fields = checked_keyframe(entry, path, where, recipe="")
+        names = {
+            key: checked_str(field_of(entry, key, path, where), path, f"{where}.{key}")
+            for key in ("id", "split", "scan")
+        }
+        scene = checked_str(entry.get("scene", names["scan"]), path, f"{where}.scene")
+        return cls(**names, scene=scene, **fields)
 
 
 @dataclass(frozen=True)
@@ -101,6 +92,8 @@ class Manifest:
         keyframes = tuple(
             Keyframe.from_json(e, path, f"keyframes[{n}]") for n, e in enumerate(entries)
         )
+        _check_unique_ids(keyframes, path)
+        _check_listings(doc, path)
         return cls(layout, doc, keyframes, hashlib.sha256(data).hexdigest()[:16])
 
     @property
@@ -130,7 +123,7 @@ class Manifest:
             )
         mine = self.split_keyframes(split)
         if not mine:
-            failed = self.doc.get("summary", {}).get("scans_failed", {})
+            failed = (self.doc.get("summary") or {}).get("scans_failed") or {}
             raise InputError(
                 f"{self.layout.manifest}: split {split!r} has no keyframes"
                 + (f" ({len(failed)} scan(s) failed to build)" if failed else "")
@@ -161,3 +154,44 @@ class Manifest:
             return None
         path = self._listed("segmentation", split)
         return segmentation_clouds(read_json(path, "stage-1 clouds"), path)
+
+
+def _check_unique_ids(keyframes: tuple[Keyframe, ...], path: Path) -> None:
+    """Two entries with one id would make every id → keyframe lookup ambiguous."""
+    first: dict[str, int] = {}
+    for n, kf in enumerate(keyframes):
+        if kf.id in first:
+            raise FormatError(path, f"keyframes[{n}].id", "a unique keyframe id",
+                              f"{kf.id!r}, also keyframes[{first[kf.id]}]")  # fmt: skip
+        first[kf.id] = n
+
+
+def _check_listings(doc: dict, path: Path) -> None:
+    """The fields the properties and `_listed` read: `splits` {split: [scan…]}, `tuples` /
+    `eval` / `segmentation` {split: relative path}, `config.grid_m` a positive number,
+    `summary` an object (each optional, as the readers give defaults)."""
+    splits = doc.get("splits") or {}
+    if not isinstance(splits, dict):
+        raise FormatError(path, "splits", "an object {split: [scan id…]}", shown(splits))
+    for split, scans in splits.items():
+        if not isinstance(scans, list):
+            raise FormatError(path, f"splits.{split}", "a list of scan ids", shown(scans))
+        for k, scan in enumerate(scans):
+            checked_str(scan, path, f"splits.{split}[{k}]")
+    for kind in ("tuples", "eval", "segmentation"):
+        listed = doc.get(kind) or {}
+        if not isinstance(listed, dict):
+            raise FormatError(path, kind, f"an object {{split: {kind} file}}", shown(listed))
+        for split, rel in listed.items():
+            checked_str(rel, path, f"{kind}.{split}")
+    config = doc.get("config") or {}
+    if not isinstance(config, dict):
+        raise FormatError(path, "config", "an object (the build's config)", shown(config))
+    if config.get("grid_m") is not None:
+        checked_positive(config["grid_m"], path, "config.grid_m")
+    for key in ("summary", "scans"):
+        if not isinstance(doc.get(key) or {}, dict):
+            raise FormatError(path, key, "an object", shown(doc[key]))
+    failed = (doc.get("summary") or {}).get("scans_failed") or {}
+    if not isinstance(failed, dict):
+        raise FormatError(path, "summary.scans_failed", "an object {scan: error}", shown(failed))

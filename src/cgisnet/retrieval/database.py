@@ -244,7 +244,7 @@ class PlaceDatabase:
         index_path = folder / INDEX_NAME
         try:
             index = faiss.deserialize_index(np.frombuffer(data[INDEX_NAME], np.uint8))
-        except RuntimeError as exc:
+        except (RuntimeError, MemoryError) as exc:  # MemoryError: a length field gone huge
             raise FormatError(index_path, "index", "a faiss index", str(exc)[:200]) from exc
         if index.d != manifest["dim"] or index.ntotal != manifest["count"]:
             raise FormatError(
@@ -260,7 +260,13 @@ class PlaceDatabase:
         db.dim, db.factory, db.metric = manifest["dim"], manifest["factory"], manifest["metric"]
         db.index, db._metadata, db.search_parameters = index, records, ""
         if manifest.get("search_parameters"):
-            db.set_search_parameters(manifest["search_parameters"])
+            try:
+                db.set_search_parameters(manifest["search_parameters"])
+            except RuntimeError as exc:  # faiss: an unknown parameter or a malformed value
+                raise FormatError(
+                    manifest_path, "search_parameters", f"parameters of a {db.factory} index",
+                    str(exc).rsplit(":", 1)[-1].strip()[:200],  # faiss: "Error in … at …: why"
+                ) from exc  # fmt: skip
         return db
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from cgisnet.io.errors import FormatError
-from cgisnet.io.jsonio import read_json, to_jsonable
+from cgisnet.io.jsonio import JSON_LIMITS, read_json, to_jsonable
 
 DATABASE_FORMAT = "cgisnet.place_database/1"
 MANIFEST_NAME = "database.json"
@@ -66,11 +66,23 @@ def read_manifest(path: Path) -> dict:
         raise FormatError(path, "format", DATABASE_FORMAT, repr(found))
     expected = {"factory": str, "metric": str, "dim": int, "count": int, "files": dict}
     for key, kind in expected.items():
-        if not isinstance(manifest.get(key), kind):
-            raise FormatError(path, key, kind.__name__, repr(manifest.get(key)))
+        value = manifest.get(key)
+        if not isinstance(value, kind) or isinstance(value, bool):  # JSON true is no count
+            raise FormatError(path, key, kind.__name__, _shown(value))
+    for key, minimum in (("dim", 1), ("count", 0)):
+        if manifest[key] < minimum:
+            raise FormatError(path, key, f"an integer >= {minimum}", str(manifest[key]))
     if manifest["metric"] not in METRIC_NAMES:
         raise FormatError(path, "metric", f"one of {list(METRIC_NAMES)}", repr(manifest["metric"]))
+    if not isinstance(manifest.get("search_parameters", ""), str):
+        raise FormatError(path, "search_parameters", "a faiss parameter string such as "
+                          "'nprobe=16'", _shown(manifest["search_parameters"]))  # fmt: skip
     return manifest
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else f"{text[:60]}… ({len(text)} characters)"
 
 
 def read_checked(path: Path, entry: Any, manifest_path: Path) -> bytes:
@@ -110,6 +122,8 @@ def parse_metadata(data: bytes, path: Path, count: int) -> list[dict]:
             record = json.loads(line)
         except json.JSONDecodeError as exc:
             raise FormatError(path, f"line {n}", "a JSON object", exc.msg) from exc
+        except (ValueError, RecursionError) as exc:  # valid JSON past Python's limits
+            raise FormatError(path, f"line {n}", JSON_LIMITS, str(exc)[:120]) from None
         if not isinstance(record, dict):
             raise FormatError(path, f"line {n}", "a JSON object", type(record).__name__)
         records.append(record)
