@@ -150,10 +150,9 @@ FINDING_INPUTS = [
     ("F2", "labels_ply", 12, 44, "bytes ffffffffffffffff written at offset 274", None),
     ("F3", "aggregation", 12, 140, "json ['segGroups'][0]['objectId'] = raw 'Infinity'", None),
     ("F4", "scan_record", 12, 234, "json ['scan'] deleted", None),
-    ("F5", "scan_record_resume", 12, 40, "json ['frames'] = 0.5", "scannetpr/clouds.py"),
-    ("F5", "scan_record_resume", 12, 57, "json ['keyframes'][1] = [[0.0", "scannetpr/clouds.py"),
-    ("F5", "scan_record_resume", 12, 337, "bytes 1172..1176 deleted; json <root> = 1844",
-     "scannetpr/clouds.py"),
+    ("F5", "scan_record_resume", 12, 40, "json ['frames'] = 0.5", None),
+    ("F5", "scan_record_resume", 12, 57, "json ['keyframes'][1] = [[0.0", None),
+    ("F5", "scan_record_resume", 12, 337, "bytes 1172..1176 deleted; json <root> = 1844", None),
 ]  # fmt: skip
 """The first fuzz input of each finding in files of other changes (docs/reliability.md): each
 must now be read or refused naming the file; the open ones are xfail(strict)."""

@@ -14,8 +14,9 @@ import shutil
 import stat
 from pathlib import Path
 
-from cgisnet.io.artifacts import RECORD_FORMAT
+from cgisnet.io.artifacts import RECORD_FORMAT, check_scan_record
 from cgisnet.io.cloud import write_cloud_ply
+from cgisnet.io.errors import CgisnetError, FormatError
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import read_json_or_none, write_json
 from cgisnet.io.layout import BuildLayout
@@ -44,7 +45,11 @@ def is_up_to_date(
 ) -> bool:
     """A record is current if it was made with this config from these inputs (and with or without
     the frame clouds, as asked now) and its clouds exist."""
-    if not record or record.get("format") != RECORD_FORMAT:
+    if not isinstance(record, dict) or record.get("format") != RECORD_FORMAT:
+        return False
+    try:  # a damaged record is not current: the scan is rebuilt, not a traceback
+        check_scan_record(record, BuildLayout(out).root)
+    except FormatError:
         return False
     if record.get("config_hash") != config_hash or record.get("inputs") != fingerprint:
         return False
@@ -58,14 +63,21 @@ def damaged_clouds(out: Path, record: dict) -> list[str]:
     where the record carries it): a record may only be trusted when this is empty."""
     layout = BuildLayout(out)
     damaged = []
-    for entry in [*record.get("keyframes", []), *record.get("frames", [])]:
+    entries = [record.get(k, []) for k in ("keyframes", "frames")]
+    if not all(isinstance(e, list) for e in entries):
+        return ["<keyframes / frames not lists>"]
+    for entry in [*entries[0], *entries[1]]:
+        cloud = entry.get("cloud") if isinstance(entry, dict) else None
+        if not isinstance(cloud, str):
+            damaged.append(repr(entry)[:60])
+            continue
         try:
-            info = layout.resolve(entry["cloud"]).stat()
-        except OSError:
-            damaged.append(entry["cloud"])
+            info = layout.resolve(cloud).stat()
+        except (OSError, CgisnetError):  # missing, or a path that escapes the build
+            damaged.append(cloud)
             continue
         if not stat.S_ISREG(info.st_mode) or info.st_size != entry.get("bytes", info.st_size):
-            damaged.append(entry["cloud"])
+            damaged.append(cloud)
     return damaged
 
 
