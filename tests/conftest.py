@@ -51,3 +51,34 @@ def tiny_build(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Pa
     out = tmp_path_factory.mktemp("tiny_build")
     run_build(tiny_world, out, BuildConfig(), progress=False)
     return out
+
+
+class Processes:
+    """Linux /proc queries for the kill -9 tests (psutil is not a dependency)."""
+
+    @staticmethod
+    def children(pid: int) -> list[int]:
+        """Live processes whose parent is `pid`."""
+        found = []
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid and fields[0] != "Z":
+                found.append(int(stat.parent.name))
+        return found
+
+    @staticmethod
+    def alive(pid: int) -> bool:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            return False
+        return state != "Z"  # a zombie has exited (nobody may reap orphans in a container)
+
+
+@pytest.fixture(scope="session")
+def processes() -> Processes:
+    """Children and liveness of processes, from /proc."""
+    return Processes()

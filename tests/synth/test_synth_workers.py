@@ -22,27 +22,6 @@ ARGS = [
 ]  # fmt: skip
 
 
-def _children(pid: int) -> list[int]:
-    """Live processes whose parent is `pid` (Linux /proc)."""
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid and fields[0] != "Z":
-            found.append(int(stat.parent.name))
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"  # a zombie has exited (nobody may reap orphans in a container)
-
-
 def _files(root: Path) -> dict[str, bytes]:
     return {
         str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
@@ -55,7 +34,7 @@ def _a_scan_folder(out: Path) -> bool:
 
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_kill_9_leaves_no_worker_and_the_rerun_is_byte_identical(tmp_path):
+def test_kill_9_leaves_no_worker_and_the_rerun_is_byte_identical(tmp_path, processes):
     clean = tmp_path / "clean"
     assert cli_main(["synth", "--out", str(clean), *ARGS]) == 0
     killed = tmp_path / "killed"
@@ -64,17 +43,17 @@ def test_kill_9_leaves_no_worker_and_the_rerun_is_byte_identical(tmp_path):
     deadline = time.monotonic() + 60
     workers: set[int] = set()
     while not _a_scan_folder(killed) and proc.poll() is None and time.monotonic() < deadline:
-        workers.update(_children(proc.pid))
+        workers.update(processes.children(proc.pid))
         time.sleep(0.002)
-    workers.update(_children(proc.pid))
+    workers.update(processes.children(proc.pid))
     assert proc.poll() is None and workers, "synth ended before a worker started a scan"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not (killed / "world.json").exists()
     deadline = time.monotonic() + 5
-    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+    while any(processes.alive(w) for w in workers) and time.monotonic() < deadline:
         time.sleep(0.02)
-    left = [w for w in workers if _alive(w)]
+    left = [w for w in workers if processes.alive(w)]
     for w in left:  # do not leak them into the rest of the session
         os.kill(w, signal.SIGKILL)
     assert not left, f"worker(s) {left} outlived the killed synth"
