@@ -50,17 +50,24 @@ class Keyframe:
     """(4, 4) float64 camera-to-world."""
     num_points: int
     recipe: str
+    image: str | None = None
+    """The keyframe's colour image (what image baselines read), relative to the build folder
+    (absolute for the release reader); None when the build kept no image for it."""
 
     @classmethod
     def from_json(cls, entry: Any, path: Path, where: str) -> Keyframe:
-        """A manifest entry, every field checked (`checked_keyframe` + id, split, scene, scan)."""
+        """A manifest entry, every field checked (`checked_keyframe` + id, split, scene, scan,
+        the optional image)."""
         fields = checked_keyframe(entry, path, where, recipe="")
         names = {
             key: checked_str(field_of(entry, key, path, where), path, f"{where}.{key}")
             for key in ("id", "split", "scan")
         }
         scene = checked_str(entry.get("scene", names["scan"]), path, f"{where}.scene")
-        return cls(**names, scene=scene, **fields)
+        image = entry.get("image")
+        if image is not None:
+            image = checked_str(image, path, f"{where}.image")
+        return cls(**names, scene=scene, image=image, **fields)
 
 
 @dataclass(frozen=True)
@@ -132,6 +139,16 @@ class Manifest:
 
     def cloud_path(self, keyframe: Keyframe | SegmentationCloud) -> Path:
         return self.layout.resolve(keyframe.cloud)
+
+    def image_path(self, keyframe: Keyframe) -> Path:
+        """The keyframe's colour image; an InputError when the build kept none for it (a build
+        made before images were kept, or with `keyframe_images` off: re-run `cgisnet build`)."""
+        if keyframe.image is None:
+            raise InputError(
+                f"{self.layout.manifest}: keyframe {keyframe.id} has no colour image (the build "
+                "kept none: re-run `cgisnet build` with keyframe_images=true, the default)"
+            )
+        return self.layout.resolve(keyframe.image)
 
     def _listed(self, kind: str, split: str) -> Path:
         rel = (self.doc.get(kind) or {}).get(split)

@@ -18,7 +18,7 @@ from cgisnet.data.batch import KPConvBatch, collate_clouds
 from cgisnet.data.inputs import InputPipeline
 from cgisnet.io.cloud import Cloud
 from cgisnet.models.cgisnet import CGiSNet
-from cgisnet.models.checkpoint import config_dict, load_cgisnet
+from cgisnet.models.checkpoint import cgisnet_from_state, config_dict, load_checkpoint
 
 
 class PlaceDescriber:
@@ -75,7 +75,23 @@ class PlaceDescriber:
         }
 
 
+IMAGE_NETVLAD_KIND = "cgisnet.image_netvlad/1"
+"""The `kind` of a checkpoint of the image NetVLAD baseline (`cgisnet train-netvlad`)."""
+
+
 def load_place_describer(path: str | Path, device: str | torch.device = "cpu") -> PlaceDescriber:
     """The describer of a stage-2 checkpoint (`best.pt` / `last.pt`), in eval mode on `device`."""
-    net, pipeline, name = load_cgisnet(path, device)
-    return PlaceDescriber(net, pipeline, name)
+    net, pipeline, name = cgisnet_from_state(load_checkpoint(path, map_location="cpu"), path)
+    return PlaceDescriber(net.to(device).eval(), pipeline, name)
+
+
+def load_model_describer(path: str | Path, device: str | torch.device = "cpu"):
+    """The describer of any trained checkpoint, by its `kind`: CGiS-Net's stage 2, or the image
+    NetVLAD baseline; in eval mode on `device`."""
+    state = load_checkpoint(path, map_location="cpu")
+    if state.get("kind") == IMAGE_NETVLAD_KIND:
+        from cgisnet.models.image_netvlad import image_netvlad_describer
+
+        return image_netvlad_describer(state, path, device)
+    net, pipeline, name = cgisnet_from_state(state, path)
+    return PlaceDescriber(net.to(device).eval(), pipeline, name)

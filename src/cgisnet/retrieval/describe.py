@@ -1,10 +1,10 @@
 """The one descriptor loop: keyframes of a build → (N, dim) descriptors, for extraction,
 evaluation and training-time validation alike.
 
-Clouds are read in batches of `batch_size` (one batch in memory at a time) and handed to the
-describer with their keys; a describer that works from keys alone (`needs_clouds = False`, e.g.
-the stage-2 feature cache) is handed no clouds. The seconds reported count the describer's work
-only, not reading the PLYs.
+Clouds (or, for an image describer, the keyframes' colour images) are read in batches of
+`batch_size` (one batch in memory at a time) and handed to the describer with their keys; a
+describer that works from keys alone (e.g. the stage-2 feature cache) is handed `None` per
+keyframe. The seconds reported count the describer's work only, not reading the files.
 """
 
 from __future__ import annotations
@@ -17,8 +17,9 @@ from tqdm import tqdm
 
 from cgisnet.io.cloud import Cloud, read_cloud_ply
 from cgisnet.io.errors import FormatError, MissingInputError
+from cgisnet.io.images import read_rgb_image
 from cgisnet.io.manifest import Keyframe, Manifest
-from cgisnet.retrieval.describer import Describer, check_descriptors, needs_clouds
+from cgisnet.retrieval.describer import Describer, check_descriptors, describer_input
 
 
 def read_clouds(manifest: Manifest, keyframes: Sequence[Keyframe]) -> list[Cloud]:
@@ -36,6 +37,34 @@ def read_clouds(manifest: Manifest, keyframes: Sequence[Keyframe]) -> list[Cloud
     return clouds
 
 
+def read_images(manifest: Manifest, keyframes: Sequence[Keyframe]) -> list[np.ndarray]:
+    """The colour images of `keyframes`, (H, W, 3) uint8 RGB. As for clouds, a missing image is
+    an error: a build without images cannot be evaluated by an image method."""
+    images = []
+    for kf in keyframes:
+        path = manifest.image_path(kf)
+        try:
+            images.append(read_rgb_image(path))
+        except MissingInputError as exc:
+            raise FormatError(
+                path, "file", f"the colour image of keyframe {kf.id} (listed in manifest.json)",
+                "missing",
+            ) from exc  # fmt: skip
+    return images
+
+
+def read_inputs(
+    describer: Describer, manifest: Manifest, keyframes: Sequence[Keyframe]
+) -> list[Cloud] | list[np.ndarray] | list[None]:
+    """What `describer.describe` is handed for `keyframes` (its `reads`)."""
+    reads = describer_input(describer)
+    if reads == "clouds":
+        return read_clouds(manifest, keyframes)
+    if reads == "images":
+        return read_images(manifest, keyframes)
+    return [None] * len(keyframes)
+
+
 def describe_keyframes(
     describer: Describer,
     manifest: Manifest,
@@ -50,13 +79,13 @@ def describe_keyframes(
     n = len(keyframes)
     out = np.zeros((n, describer.dim), np.float32)
     describe_s = 0.0
-    reads = needs_clouds(describer)
-    with tqdm(total=n, unit="cloud", desc=desc, disable=not progress) as bar:
+    unit = "image" if describer_input(describer) == "images" else "cloud"
+    with tqdm(total=n, unit=unit, desc=desc, disable=not progress) as bar:
         for start in range(0, n, batch_size):
             batch = list(keyframes[start : start + batch_size])
-            clouds = read_clouds(manifest, batch) if reads else [None] * len(batch)
+            inputs = read_inputs(describer, manifest, batch)
             t0 = time.perf_counter()
-            x = describer.describe(clouds, [kf.id for kf in batch])
+            x = describer.describe(inputs, [kf.id for kf in batch])
             describe_s += time.perf_counter() - t0
             out[start : start + len(batch)] = check_descriptors(
                 x, len(batch), describer.dim, describer.name

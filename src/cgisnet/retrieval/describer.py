@@ -23,12 +23,18 @@ log = logging.getLogger(__name__)
 BUILTIN_METHODS = ("random", "histogram")
 
 
+INPUTS = ("clouds", "images", "keys")
+"""What a describer reads (its `reads` attribute): the keyframe clouds (the default), the
+keyframes' colour images ((H, W, 3) uint8 RGB arrays, the image baselines), or the keys alone."""
+
+
 @runtime_checkable
 class Describer(Protocol):
-    """Clouds → (B, dim) float32 descriptors with unit rows (compared by plain L2).
+    """Keyframes → (B, dim) float32 descriptors with unit rows (compared by plain L2).
 
-    A describer that works from the keys alone (e.g. one reading cached features) sets
-    `needs_clouds = False`; it is then given `None` in place of each cloud.
+    What it is handed is its `reads` attribute (`INPUTS`; absent = "clouds"): the keyframe
+    clouds, the keyframes' colour images, or `None` per keyframe for a describer that works from
+    the keys alone (e.g. one reading cached features; `needs_clouds = False` says the same).
     """
 
     name: str
@@ -47,9 +53,19 @@ class Describer(Protocol):
         ...
 
 
+def describer_input(describer: Describer) -> str:
+    """What `describe` is handed: "clouds", "images" or "keys" (`INPUTS`)."""
+    reads = getattr(describer, "reads", None)
+    if reads is None:
+        return "clouds" if getattr(describer, "needs_clouds", True) else "keys"
+    if reads not in INPUTS:
+        raise ValueError(f"describer {describer.name!r} reads {reads!r}, expected one of {INPUTS}")
+    return reads
+
+
 def needs_clouds(describer: Describer) -> bool:
-    """Whether `describe` reads the clouds (False: keys are enough)."""
-    return bool(getattr(describer, "needs_clouds", True))
+    """Whether `describe` reads the clouds (False: images or keys)."""
+    return describer_input(describer) == "clouds"
 
 
 def check_descriptors(x: np.ndarray, n: int, dim: int, name: str) -> np.ndarray:
@@ -66,8 +82,10 @@ def load_describer(spec: str | Path, device: str = "auto") -> Describer:
     """The describer a `--method` names.
 
     `"random"`: `RandomDescriptor` (chance level); `"histogram"`: `HistogramDescriptor` (colour +
-    geometry histograms, no learning); anything else is the path of a stage-2 checkpoint
-    (`cgisnet.models.describer.load_place_describer`), put on `device`.
+    geometry histograms, no learning); a `.npz` file is a SIFT + BoW vocabulary (`cgisnet
+    train-bow`, `cgisnet.baselines.sift_bow.load_sift_bow`); anything else is the path of a trained
+    checkpoint (CGiS-Net's stage 2 or the image NetVLAD baseline:
+    `cgisnet.models.describer.load_model_describer`), put on `device`.
     """
     text = str(spec)
     if text == "random":
@@ -82,12 +100,19 @@ def load_describer(spec: str | Path, device: str = "auto") -> Describer:
     if not path.exists():
         raise MissingInputError(
             f"method {text!r}: no such checkpoint file (a method is one of "
-            f"{', '.join(BUILTIN_METHODS)} or the path of a stage-2 checkpoint)"
+            f"{', '.join(BUILTIN_METHODS)}, a SIFT + BoW vocabulary (.npz) or the path of a "
+            "trained checkpoint)"
         )
-    from cgisnet.models.describer import load_place_describer
+    if path.suffix == ".npz":
+        from cgisnet.baselines.sift_bow import load_sift_bow
+
+        describer = load_sift_bow(path)
+        log.info("loaded %s (%d-d) from %s", describer.name, describer.dim, path)
+        return describer
+    from cgisnet.models.describer import load_model_describer
     from cgisnet.models.device import resolve_device
 
-    describer = load_place_describer(path, resolve_device(device))
+    describer = load_model_describer(path, resolve_device(device))
     log.info("loaded %s (%d-d) from %s", describer.name, describer.dim, path)
     return describer
 
