@@ -29,6 +29,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "cgisnet.train.cli_place",
         "stage 2: train the CGiS-Net place head on the frozen encoder",
     ),
+    "train-bow": (
+        "cgisnet.train.cli_bow",
+        "baseline: learn the SIFT + BoW vocabulary on a split's keyframe images",
+    ),
+    "train-netvlad": (
+        "cgisnet.train.cli_netvlad",
+        "baseline: train NetVLAD on the keyframe images (VGG16 trunk, cached conv5 maps)",
+    ),
     "extract": ("cgisnet.retrieval.cli_extract", "descriptors of a split's keyframes"),
     "evaluate": ("cgisnet.retrieval.cli_evaluate", "the paper's protocol -> results.json"),
     "query": ("cgisnet.retrieval.cli_query", "top-k places of a cloud from a saved database"),

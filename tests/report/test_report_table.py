@@ -9,6 +9,7 @@ from cgisnet.report.table import (
     markdown_report,
     paper_key,
     per_scene_table,
+    settings_list,
     table_one,
 )
 from cgisnet.retrieval.results import read_results
@@ -29,6 +30,10 @@ from cgisnet.retrieval.results import read_results
         ("PointNetVLAD", "pointnetvlad"),
         ("Indoor DH3D", "indoor_dh3d"),
         ("MinkLoc3D", "minkloc3d"),
+        ("SIFT + BoW", "sift_bow"),
+        ("NetVLAD (VGG16-HED, 256-d, lazy quadruplet)", "netvlad"),
+        ("NetVLAD (VGG16-HED, 32768-d, triplet)", "netvlad_triplet"),
+        ("NetVLAD", "netvlad"),
         ("my_new_method", None),
     ],
 )
@@ -49,7 +54,9 @@ def test_table_from_two_results_files(evaluated):
     runs = [read_results(p) for p in paths]
     table = table_one(runs)
     lines = table.splitlines()
-    assert len(lines) == 2 + 10  # header, rule, one row per paper method (both runs match one)
+    # header, rule, one row per paper method and one for the authors'-log NetVLAD (both runs
+    # match a row)
+    assert len(lines) == 2 + 10 + 1
     ours = [line for line in lines if "(ours:" in line]
     assert len(ours) == 2
     for run, line in zip(runs, ours, strict=True):
@@ -61,6 +68,36 @@ def test_table_from_two_results_files(evaluated):
         line.startswith("| SIFT + BoW | RGB images | — | — | — | — | 16.16") for line in lines
     )
     assert "Paper R@1" in lines[0]
+
+
+def test_authors_log_rows_are_marked_as_not_the_papers(evaluated):
+    paths, _ = evaluated
+    run = read_results(paths[0])
+    run["method"] = "NetVLAD (VGG16-HED, 32768-d, triplet)"
+    lines = table_one([run]).splitlines()
+    (ours,) = [line for line in lines if "(ours:" in line]
+    assert "authors' log, not in the paper" in ours and "40.57 | 52.55 | 60.14" in ours
+    (paper,) = [line for line in lines if line.startswith("| NetVLAD |")]
+    assert "21.77 | 33.81 | 41.49" in paper
+
+
+def test_settings_list_says_how_each_run_was_obtained(evaluated):
+    paths, _ = evaluated
+    run = read_results(paths[0])
+    learned = {**run, "method": "SIFT + BoW"}
+    learned["config"] = {
+        "describer": {
+            "provenance": "vocabulary learnt here on tiny/train (12 images)",
+            "settings": {"words": 64, "rootsift": True},
+        }
+    }
+    plain = {**run, "method": "histogram", "config": {"method_spec": "histogram"}}
+    text = settings_list([learned, plain])
+    first, second = text.splitlines()
+    assert first.startswith("- `SIFT + BoW` (tiny / test): vocabulary learnt here on tiny/train")
+    assert "words = 64, rootsift = True" in first
+    assert "no learning" in second
+    assert "How each of our runs was obtained" in markdown_report([learned, plain])
 
 
 def test_unmatched_method_gets_its_own_row_and_page_labels_datasets(evaluated):

@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
 from cgisnet.io.atomic import atomic_save_png
-from cgisnet.report.table import PAPER_TABLE_I, dataset_label, paper_key
+from cgisnet.report.table import REFERENCE_ROWS, dataset_label, paper_key
 
 
 def recall_curve(results: dict) -> tuple[list[int], list[float]]:
@@ -20,13 +20,14 @@ def recall_curve(results: dict) -> tuple[list[int], list[float]]:
 
 
 def plot_recall_at_k(results_list: Sequence[dict], path: str | Path, paper: bool = True) -> Path:
-    """One curve per run; the paper's R@1–3 of the matching method as dashed hollow markers."""
+    """One curve per run; the paper's (or the authors' log's) R@1–3 of the matching method as
+    dashed hollow markers."""
     if not results_list:
         raise ValueError("plot_recall_at_k needs at least one results document")
     fig = Figure(figsize=(6.4, 4.4), dpi=110)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
-    paper_rows = {row.key: row for row in PAPER_TABLE_I}
+    paper_rows = {row.key: row for row in REFERENCE_ROWS}
     drawn: set[str] = set()
     all_ks: set[int] = set()
     for r in results_list:
@@ -44,7 +45,7 @@ def plot_recall_at_k(results_list: Sequence[dict], path: str | Path, paper: bool
                 marker="s",
                 markerfacecolor="none",
                 color=line.get_color(),
-                label=f"{row.label} (paper, ScanNetPR)",
+                label=f"{row.label} ({row.source}, ScanNetPR)",
             )
     ax.set_xscale("log")
     ticks = sorted(all_ks | ({1, 2, 3} if drawn else set()))

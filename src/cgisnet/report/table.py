@@ -22,6 +22,9 @@ class PaperRow:
     """What the method sees."""
     recall_percent: tuple[float, float, float]
     """The paper's Average Recall @1, @2, @3 (%), ScanNetPR test."""
+    source: str = "paper"
+    """Where the figures come from: "paper" (Table I) or "authors' log" (the authors' result
+    logs, `VLAD results/Summary.txt` of their repository: measured by them, not in the paper)."""
 
 
 PAPER_TABLE_I: tuple[PaperRow, ...] = (
@@ -37,6 +40,21 @@ PAPER_TABLE_I: tuple[PaperRow, ...] = (
     PaperRow("cgisnet_fixed_density", "CGiS-Net fixed density", "points", (31.58, 42.29, 48.93)),
 )
 PAPER_DATASET = "ScanNetPR test (paper, Table I)"
+
+AUTHORS_LOG_ROWS: tuple[PaperRow, ...] = (
+    PaperRow(
+        "netvlad_triplet",
+        "NetVLAD, triplet loss, no reduction",
+        "RGB images",
+        (40.57, 52.55, 60.14),
+        source="authors' log",
+    ),
+)
+"""Reference figures that are not the paper's: the authors' own logs of variants the paper did
+not report (BASELINES.md §2.1: the paper's NetVLAD row is the weakest of three they ran)."""
+
+REFERENCE_ROWS: tuple[PaperRow, ...] = PAPER_TABLE_I[:2] + AUTHORS_LOG_ROWS + PAPER_TABLE_I[2:]
+"""Every row of our Table I, in order: the paper's, with the authors'-log rows after their method."""
 
 _ALIASES = {
     "sift": "sift_bow",
@@ -64,10 +82,15 @@ def normalise_name(method: str) -> str:
 
 
 def paper_key(method: str) -> str | None:
-    """The paper row a method name refers to (e.g. "CGiS-Net w/o colour" → cgisnet_no_colour)."""
+    """The reference row a method name refers to (e.g. "CGiS-Net w/o colour" →
+    cgisnet_no_colour; "NetVLAD (VGG16-HED, 32768-d, triplet)" → netvlad_triplet, any other
+    NetVLAD → netvlad, the paper's reduction + lazy quadruplet variant)."""
     name = normalise_name(method)
     name = _ALIASES.get(name, name)
-    keys = {row.key for row in PAPER_TABLE_I}
+    if name.startswith("netvlad"):
+        words = set(name.split("_"))
+        return "netvlad_triplet" if "triplet" in words and "quadruplet" not in words else "netvlad"
+    keys = {row.key for row in REFERENCE_ROWS}
     if name in keys:
         return name
     suffix = re.sub(r"^(cgis_?net_?)", "", name)
@@ -96,22 +119,26 @@ def _recall(results: dict, k: int) -> float | None:
 
 
 def table_one(results_list: Sequence[dict]) -> str:
-    """Table I: paper rows in the paper's order, each with our runs of that method beside it."""
+    """Table I: paper rows in the paper's order (and the authors'-log rows after their method),
+    each with our runs of that method beside it."""
     lines = [
         "| Method | Input | Our dataset | R@1 | R@2 | R@3 | Paper R@1 | Paper R@2 | Paper R@3 |",
         "|---|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     matched: set[int] = set()
-    for row in PAPER_TABLE_I:
+    for row in REFERENCE_ROWS:
         paper = [f"{v:.2f}" for v in row.recall_percent]
+        label = (
+            row.label if row.source == "paper" else f"{row.label} ({row.source}, not in the paper)"
+        )
         ours = [(i, r) for i, r in enumerate(results_list) if paper_key(r["method"]) == row.key]
         matched.update(i for i, _ in ours)
         if not ours:
-            lines.append(f"| {row.label} | {row.inputs} | — | — | — | — | {' | '.join(paper)} |")
+            lines.append(f"| {label} | {row.inputs} | — | — | — | — | {' | '.join(paper)} |")
         for _, r in ours:
             rec = [_pct(_recall(r, k)) for k in (1, 2, 3)]
             lines.append(
-                f"| {row.label} (ours: `{r['method']}`) | {row.inputs} | {dataset_label(r)} | "
+                f"| {label} (ours: `{r['method']}`) | {row.inputs} | {dataset_label(r)} | "
                 f"{' | '.join(rec)} | {' | '.join(paper)} |"
             )
     for i, r in enumerate(results_list):
@@ -121,6 +148,37 @@ def table_one(results_list: Sequence[dict]) -> str:
                 f"| `{r['method']}` (no paper row) | — | {dataset_label(r)} | {' | '.join(rec)} "
                 "| — | — | — |"
             )
+    return "\n".join(lines)
+
+
+def how_obtained(results: dict) -> str:
+    """One line on how a run's figures were obtained: the describer's own `provenance` (what it
+    was trained on, how long, with which weights) when it records one, else what can be said
+    from the method spec."""
+    config = results.get("config") or {}
+    described = config.get("describer") or {}
+    provenance = described.get("provenance")
+    if isinstance(provenance, str) and provenance:
+        return provenance
+    spec = str(config.get("method_spec") or results.get("method", "?"))
+    if spec == "random":
+        return "no learning: random unit vectors (chance level)"
+    if spec == "histogram":
+        return "no learning: colour + geometry histograms of the cloud"
+    checkpoint = (results.get("checkpoint") or {}).get("path") or spec
+    return f"trained here: checkpoint `{checkpoint}` (its run folder holds config.json, metrics)"
+
+
+def settings_list(results_list: Sequence[dict]) -> str:
+    """Under Table I: how each of our runs was obtained and its main settings."""
+    lines = []
+    for r in results_list:
+        described = (r.get("config") or {}).get("describer") or {}
+        settings = described.get("settings")
+        line = f"- `{r['method']}` ({dataset_label(r)}): {how_obtained(r)}."
+        if isinstance(settings, dict) and settings:
+            line += " Settings: " + ", ".join(f"{k} = {v}" for k, v in settings.items()) + "."
+        lines.append(line)
     return "\n".join(lines)
 
 
@@ -169,10 +227,16 @@ def markdown_report(results_list: Sequence[dict], figures: Sequence[str] = ()) -
         "## Table I — Average Recall (%)",
         "",
         f"Paper columns: the figures published for **{PAPER_DATASET}** (Ming et al., CGiS-Net, "
-        "IROS 2022). Our columns: the runs below, on **" + ", ".join(datasets) + "** — "
-        "different data unless that is ScanNetPR's test split, so compare with care.",
+        "IROS 2022); a row marked *authors' log* holds figures from the authors' result logs "
+        "instead (measured by them, not published in the paper). Our columns: the runs below, "
+        "on **" + ", ".join(datasets) + "** — different data unless that is ScanNetPR's test "
+        "split, so compare with care.",
         "",
         table_one(results_list),
+        "",
+        "How each of our runs was obtained:",
+        "",
+        settings_list(results_list),
         "",
         "## Our runs in more detail",
         "",

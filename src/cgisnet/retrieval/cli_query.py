@@ -2,6 +2,7 @@
 
     cgisnet query --database map/ --method histogram --cloud a.ply b.ply -k 5
     cgisnet query --database map/ --method histogram --scan scans/scene0707_00 --frames 0:300:30
+    cgisnet query --database map/ --method vocab.npz --image frame.jpg -k 5   (an image method)
 
 A scan's frames are cropped out of its reconstruction exactly as the builder crops keyframes
 (`build.crop.crop_frame`, BuildConfig defaults, `--crop` recipe, or a build's `--build-config`),
@@ -88,7 +89,25 @@ def scan_frame_clouds(
     return out, skipped
 
 
-def format_matches(query: QueryCloud, matches: list) -> str:
+@dataclasses.dataclass(frozen=True)
+class QueryImage:
+    """A colour image to look up (for a method that reads images)."""
+
+    key: str
+    """Its path."""
+    image: np.ndarray
+    """(H, W, 3) uint8 RGB."""
+    scan: str | None = None
+    centroid_world: np.ndarray | None = None
+
+
+def _what(query: QueryCloud | QueryImage) -> str:
+    if isinstance(query, QueryImage):
+        return f"{query.image.shape[1]} x {query.image.shape[0]} image"
+    return f"{len(query.cloud.xyz)} points"
+
+
+def format_matches(query: QueryCloud | QueryImage, matches: list) -> str:
     """A table of one query's matches: rank, distance, key, scan, frame, centroid (and, when the
     query's own position is known, the metres between the two places if they share a scan)."""
     where = ""
@@ -116,7 +135,7 @@ def format_matches(query: QueryCloud, matches: list) -> str:
         rows.append(row)
     widths = [max(len(r[j]) for r in rows) for j in range(len(rows[0]))]
     right = {0, 1, 4, 6}  # numbers are right-aligned
-    lines = [f"query {query.key} ({len(query.cloud.xyz)} points{where})"]
+    lines = [f"query {query.key} ({_what(query)}{where})"]
     for r in rows:
         cells = [
             v.rjust(w) if j in right else v.ljust(w)
@@ -133,6 +152,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_method_arguments(parser)
     what = parser.add_mutually_exclusive_group(required=True)
     what.add_argument("--cloud", type=Path, nargs="+", help="cloud PLY file(s) to look up")
+    what.add_argument(
+        "--image", type=Path, nargs="+", help="colour image(s) to look up (an image method)"
+    )
     what.add_argument("--scan", type=Path, help="a scan folder (ScanNet layout) to take frames of")
     parser.add_argument("--frames", type=parse_frames, help="START:STOP[:STEP] of --scan")
     parser.add_argument("--crop", choices=("official", "visible"), default="official")
@@ -151,9 +173,19 @@ def _crop_config(args: argparse.Namespace) -> BuildConfig:
     return resolve_config(BuildConfig, BuildConfig(), args.build_config)
 
 
+def _check_inputs(args: argparse.Namespace, reads: str, method: str) -> None:
+    """An image method takes --image, a cloud method --cloud or --scan: say so before any work."""
+    if reads == "images" and args.image is None:
+        raise ConfigError(f"{method!r} reads colour images: give --image FILE [FILE ...]")
+    if reads != "images" and args.image is not None:
+        raise ConfigError(f"{method!r} reads clouds: give --cloud or --scan, not --image")
+
+
 def run(args: argparse.Namespace) -> int:
     from cgisnet.io.cloud import read_cloud_ply
+    from cgisnet.io.images import read_rgb_image
     from cgisnet.retrieval.cli_evaluate import PRESETS, EvaluateConfig, check_device
+    from cgisnet.retrieval.describer import describer_input
     from cgisnet.retrieval.recognizer import PlaceRecognizer
 
     cfg = config_from_args(args, EvaluateConfig, PRESETS)
@@ -163,7 +195,11 @@ def run(args: argparse.Namespace) -> int:
     if args.k < 1:
         raise ConfigError(f"-k must be >= 1, got {args.k}")
     recognizer = PlaceRecognizer.from_paths(args.method, args.database, args.device)
-    if args.cloud is not None:
+    _check_inputs(args, describer_input(recognizer.describer), recognizer.describer.name)
+    queries: list[QueryCloud] | list[QueryImage]
+    if args.image is not None:
+        queries = [QueryImage(str(p), read_rgb_image(p)) for p in args.image]
+    elif args.cloud is not None:
         queries = [QueryCloud(str(p), read_cloud_ply(p)) for p in args.cloud]
     else:
         queries, _ = scan_frame_clouds(args.scan, args.frames, _crop_config(args))
@@ -172,7 +208,8 @@ def run(args: argparse.Namespace) -> int:
     tables = []
     for start in range(0, len(queries), cfg.batch_size):
         batch = queries[start : start + cfg.batch_size]
-        found = recognizer.query([q.cloud for q in batch], args.k, [q.key for q in batch])
+        inputs = [q.image if isinstance(q, QueryImage) else q.cloud for q in batch]
+        found = recognizer.query(inputs, args.k, [q.key for q in batch])
         tables += [format_matches(q, m) for q, m in zip(batch, found, strict=True)]
     print("\n\n".join(tables))
     return 0
