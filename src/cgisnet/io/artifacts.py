@@ -308,8 +308,10 @@ def read_scan_record(path: str | Path) -> dict:
 
 def check_scan_record(doc: dict, path: Path) -> None:
     """The fields `finish_build` reads: scan / scene / status strings, error a string or null,
-    has_labels a bool, keyframes (`checked_keyframe`), the other stored frames ({frame, cloud,
-    num_points}), candidates a list, skipped {reason: count}. Absent ones take their defaults."""
+    has_labels a bool, keyframes (`checked_keyframe`, and the optional colour image: `image` a
+    string or null, `image_bytes` and `image_detail` when given), the other stored frames ({frame,
+    cloud, num_points}), candidates a list, skipped {reason: count}, images_unreadable a count.
+    Absent ones take their defaults."""
     for key in ("scan", "scene", "status"):
         if key in doc:
             checked_str(doc[key], path, key)
@@ -320,6 +322,7 @@ def check_scan_record(doc: dict, path: Path) -> None:
     keyframes = checked_list(doc.get("keyframes", []), path, "keyframes")
     for n, entry in enumerate(keyframes):
         checked_keyframe(entry, path, f"keyframes[{n}]")
+        _check_keyframe_image(entry, path, f"keyframes[{n}]")
     for n, entry in enumerate(checked_list(doc.get("frames", []), path, "frames")):
         where = f"frames[{n}]"
         if not isinstance(entry, Mapping):
@@ -333,3 +336,15 @@ def check_scan_record(doc: dict, path: Path) -> None:
         raise FormatError(path, "skipped", "an object {reason: count}", shown(skipped))
     for reason, count in skipped.items():
         checked_int(count, path, f"skipped.{reason}")
+    checked_int(doc.get("images_unreadable", 0), path, "images_unreadable")
+
+
+def _check_keyframe_image(entry: Mapping, path: Path, where: str) -> None:
+    """A record keyframe's image fields: `image` a path or null (absent: none), `image_bytes` a
+    size, `image_detail` why there is no image."""
+    if entry.get("image") is not None:
+        checked_str(entry["image"], path, f"{where}.image")
+    if "image_bytes" in entry:
+        checked_int(entry["image_bytes"], path, f"{where}.image_bytes")
+    if "image_detail" in entry:
+        checked_str(entry["image_detail"], path, f"{where}.image_detail")

@@ -6,6 +6,7 @@ A build folder (written by `cgisnet build`, read by every later step):
     scans/<scan>/keyframes.json    per-scan record: candidates, keyframes, reasons (the done-marker)
     clouds/<scan>/<frame:06d>.ply  keyframe clouds (camera frame, zero-meaned; `io.cloud`)
     clouds/<scan>/frames/<frame>.ply  the other usable candidate frames (train / val scans)
+    images/<scan>/<frame:06d>.jpg  keyframe colour images (the source's JPEG; `.png` if it had none)
     tuples/<split>.json            training pairs: positives < 2 m, negatives > 4 m, per scan
     eval/<split>.json              evaluation ground truth: database ids, queries, true matches
     segmentation/<split>.json      stage 1's clouds of a split: every usable candidate frame
@@ -84,6 +85,20 @@ class BuildLayout:
     def frame_cloud_rel(scan: str, frame: int) -> str:
         """The cloud of a candidate frame that is not a keyframe (stage 1's extra inputs)."""
         return f"clouds/{scan}/frames/{int(frame):06d}.ply"
+
+    def images_dir(self, scan: str) -> Path:
+        return self.root / "images" / scan
+
+    def partial_images_dir(self, scan: str) -> Path:
+        """Where a scan's keyframe images are written before the folder is renamed into place."""
+        return self.root / "images" / f".{scan}.partial"
+
+    @staticmethod
+    def image_rel(scan: str, frame: int, suffix: str) -> str:
+        """A keyframe's colour image; `suffix` is `.jpg` (the source's JPEG) or `.png`."""
+        if suffix not in (".jpg", ".png"):
+            raise ValueError(f"keyframe image suffix must be .jpg or .png, got {suffix!r}")
+        return f"images/{scan}/{int(frame):06d}{suffix}"
 
     @staticmethod
     def segmentation_rel(split: str) -> str:

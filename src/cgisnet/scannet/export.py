@@ -187,6 +187,28 @@ def read_color(scan_dir: str | Path, index: int) -> np.ndarray:
         raise FormatError(path, "image", "a decodable JPEG", str(e)) from e
 
 
+def colour_file_bytes(data: bytes, source: Path, where: str) -> tuple[bytes, str]:
+    """Encoded colour (a JPEG, a PNG, anything Pillow reads) as the bytes of an image file and its
+    suffix: `data` unchanged when it is a JPEG (no re-encoding loss), else its pixels as a lossless
+    PNG. The image is decoded first, so what is returned is known to read back; a FormatError
+    naming `source` and `where` otherwise."""
+    try:
+        with Image.open(io.BytesIO(data)) as img:
+            img.load()
+            is_jpeg = img.format == "JPEG"
+            rgb = np.asarray(img if img.mode == "RGB" else img.convert("RGB"))
+    except (OSError, ValueError, SyntaxError) as e:
+        raise FormatError(source, where, "a decodable colour image", str(e)) from e
+    return (data, ".jpg") if is_jpeg else png_file_bytes(rgb)
+
+
+def png_file_bytes(rgb: np.ndarray) -> tuple[bytes, str]:
+    """Decoded uint8 (H, W, 3) colour as a lossless PNG file's bytes and its suffix."""
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(rgb, np.uint8)).save(buf, format="PNG")
+    return buf.getvalue(), ".png"
+
+
 def read_depth_mm(scan_dir: str | Path, index: int) -> np.ndarray:
     """Depth of frame `index`, uint16 (H, W) millimetres (0 = missing)."""
     path = _require(frame_path(scan_dir, DEPTH_DIR, index))

@@ -27,7 +27,7 @@ from cgisnet.scannet.cameras import check_image_size, export_camera, sens_camera
 from cgisnet.scannet.info import ScanInfo, read_info
 from cgisnet.scannet.labels import LabelMap, find_label_map, load_label_map
 from cgisnet.scannet.reconstruction import Reconstruction, ScanFiles, load_reconstruction
-from cgisnet.scannet.sens_format import SensFrame, depth_to_mm
+from cgisnet.scannet.sens_format import COLOR_JPEG, COLOR_PNG, SensFrame, depth_to_mm
 from cgisnet.scannet.sens_reader import SensReader
 from cgisnet.scannet.sens_writer import info_from_header
 from cgisnet.scannet.splits import scene_id_of
@@ -206,6 +206,23 @@ class Scan:
         if self.source == "export":
             return self._export_depth(i)
         return self._sens_depth(self._reader.frame(i))
+
+    def color_image(self, i: int) -> tuple[bytes, str]:
+        """Frame i's colour alone as an image file's bytes and its suffix (what the builder keeps
+        per keyframe): the stored JPEG bytes unchanged when the scan stores a JPEG (an export's
+        `color/<i>.jpg`, a `.sens` with JPEG colour), else the decoded colour as a lossless PNG.
+        The image is checked to decode (a FormatError naming the file and frame otherwise; a
+        missing file is an OSError); its size is not checked against the colour camera, which
+        no image reader needs."""
+        i = self._check_id(i)
+        if self.source == "export":
+            path = export.frame_path(self.scan_dir, export.COLOR_DIR, i)
+            return export.colour_file_bytes(path.read_bytes(), path, "image")
+        sens_frame, header = self._reader.frame(i), self._reader.header
+        if header.color_compression in (COLOR_JPEG, COLOR_PNG):
+            where = f"frame {i} colour"
+            return export.colour_file_bytes(sens_frame.color_bytes, self.sens_path, where)
+        return export.png_file_bytes(sens_frame.color(header))  # raw RGB: no file to copy
 
     def _export_depth(self, i: int) -> np.ndarray:
         depth = export.read_depth_mm(self.scan_dir, i)

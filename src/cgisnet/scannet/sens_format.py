@@ -30,6 +30,7 @@ from cgisnet.io.errors import FormatError
 SENS_VERSION = 4
 COLOR_COMPRESSION = {-1: "unknown", 0: "raw", 1: "png", 2: "jpeg"}
 DEPTH_COMPRESSION = {-1: "unknown", 0: "raw_ushort", 1: "zlib_ushort", 2: "occi_ushort"}
+COLOR_PNG = 1
 COLOR_JPEG = 2
 DEPTH_ZLIB_USHORT = 1
 

@@ -120,7 +120,8 @@ def format_summary(report: BuildReport, out: Path) -> str:
 
 
 def _unused_input_lines(summary: dict) -> list[str]:
-    """What was read but not used: unmapped labels, unlabelled scans, NaN vertices."""
+    """What was read but not used: unmapped labels, unlabelled scans, NaN vertices, keyframe
+    colour images that do not read."""
     lines = []
     unmapped = summary.get("labels_unmapped", {})
     if unmapped:
@@ -142,6 +143,13 @@ def _unused_input_lines(summary: dict) -> list[str]:
             f"mesh vertices with NaN/inf coordinates dropped: {sum(nonfinite.values())} in "
             f"{len(nonfinite)} scan(s): "
             + ", ".join(f"{s} {n}" for s, n in sorted(nonfinite.items()))
+        )
+    unreadable = summary.get("images_unreadable", {})
+    if unreadable:
+        lines.append(
+            f"keyframes kept without a colour image (unreadable; see 'image_detail' in the "
+            f"scan's record): {sum(unreadable.values())} in {len(unreadable)} scan(s): "
+            + ", ".join(f"{s} {n}" for s, n in sorted(unreadable.items()))
         )
     return lines
 

@@ -1,10 +1,13 @@
-"""The per-scan step: candidate frames → crops → keyframe selection → cloud PLYs + keyframes.json.
+"""The per-scan step: candidate frames → crops → keyframe selection → cloud PLYs (+ keyframe
+colour images) + keyframes.json.
 
 A pure function of (scan folder, config): the same inputs give the same bytes. Clouds are written
-to `clouds/.<scan>.partial/` and renamed to `clouds/<scan>/`; `scans/<scan>/keyframes.json` is
-written last and is the step's done-marker, so a build killed at any moment redoes at most the scans
-that were in flight. Bad input never raises out of `build_scan`: a scan that cannot be read at all
-gets a `failed` record naming why; a bad frame is skipped and recorded with its reason.
+to `clouds/.<scan>.partial/` and renamed to `clouds/<scan>/`, keyframe images likewise through
+`images/.<scan>.partial/`; `scans/<scan>/keyframes.json` is written last and is the step's
+done-marker, so a build killed at any moment redoes at most the scans that were in flight. Bad
+input never raises out of `build_scan`: a scan that cannot be read at all gets a `failed` record
+naming why; a bad frame is skipped and recorded with its reason; a keyframe whose colour image
+cannot be read keeps its cloud (the place is made from depth) and is recorded without an image.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import stat
 from pathlib import Path
 
 from cgisnet.io.artifacts import RECORD_FORMAT, check_scan_record
+from cgisnet.io.atomic import atomic_write_bytes
 from cgisnet.io.cloud import write_cloud_ply
 from cgisnet.io.errors import CgisnetError, FormatError
 from cgisnet.io.hashing import stable_hash
@@ -44,7 +48,7 @@ def is_up_to_date(
     record: dict | None, out: Path, config_hash: str, fingerprint: str, frames: bool = False
 ) -> bool:
     """A record is current if it was made with this config from these inputs (and with or without
-    the frame clouds, as asked now) and its clouds exist."""
+    the frame clouds, as asked now) and its clouds and keyframe images exist as written."""
     if not isinstance(record, dict) or record.get("format") != RECORD_FORMAT:
         return False
     try:  # a damaged record is not current: the scan is rebuilt, not a traceback
@@ -59,8 +63,9 @@ def is_up_to_date(
 
 
 def damaged_clouds(out: Path, record: dict) -> list[str]:
-    """The clouds a record lists that are not on disk as written (missing, or of another size
-    where the record carries it): a record may only be trusted when this is empty."""
+    """The clouds and keyframe images a record lists that are not on disk as written (missing,
+    or of another size where the record carries it): a record may only be trusted when this is
+    empty."""
     layout = BuildLayout(out)
     damaged = []
     entries = [record.get(k, []) for k in ("keyframes", "frames")]
@@ -68,17 +73,24 @@ def damaged_clouds(out: Path, record: dict) -> list[str]:
         return ["<keyframes / frames not lists>"]
     for entry in [*entries[0], *entries[1]]:
         cloud = entry.get("cloud") if isinstance(entry, dict) else None
-        if not isinstance(cloud, str):
+        image = entry.get("image") if isinstance(entry, dict) else None
+        if not isinstance(cloud, str) or not isinstance(image, str | None):
             damaged.append(repr(entry)[:60])
             continue
-        try:
-            info = layout.resolve(cloud).stat()
-        except (OSError, CgisnetError):  # missing, or a path that escapes the build
-            damaged.append(cloud)
-            continue
-        if not stat.S_ISREG(info.st_mode) or info.st_size != entry.get("bytes", info.st_size):
-            damaged.append(cloud)
+        listed = [(cloud, entry.get("bytes"))]
+        if image is not None:
+            listed.append((image, entry.get("image_bytes")))
+        damaged.extend(rel for rel, size in listed if not _on_disk(layout, rel, size))
     return damaged
+
+
+def _on_disk(layout: BuildLayout, rel: str, size) -> bool:
+    """Whether `rel` is a regular file (of `size` bytes when the record carries it)."""
+    try:
+        info = layout.resolve(rel).stat()
+    except (OSError, CgisnetError):  # missing, or a path that escapes the build
+        return False
+    return stat.S_ISREG(info.st_mode) and (size is None or info.st_size == size)
 
 
 def build_scan(
@@ -109,30 +121,53 @@ def build_scan(
         "frame_step": cfg.frame_step,
         "frames_written": frames,
     }
-    partial, final = layout.partial_clouds_dir(scan_id), layout.clouds_dir(scan_id)
-    shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir(parents=True)
+    partial = layout.partial_clouds_dir(scan_id)
+    image_partial = layout.partial_images_dir(scan_id) if cfg.keyframe_images else None
+    _empty_folder(partial)
+    _empty_folder(image_partial)
     try:
-        record.update(_build_into(scan_dir, partial, cfg, label_map_path, frames))
+        record.update(_build_into(scan_dir, partial, image_partial, cfg, label_map_path, frames))
         record["status"] = "ok"
     except INPUT_ERRORS as exc:  # a scan that cannot be read is reported, never fatal for the build
         if isinstance(exc, OutputError):  # the machine's problem, not the scan's: stop
             raise
         log.warning("scan %s failed: %s", scan_id, exc)
         record.update(
-            status="failed", error=f"{type(exc).__name__}: {exc}", keyframes=[], frames=[]
+            status="failed",
+            error=f"{type(exc).__name__}: {exc}",
+            keyframes=[],
+            frames=[],
+            images_unreadable=0,
         )
         record.setdefault("candidates", [])
-        shutil.rmtree(partial, ignore_errors=True)
-        partial.mkdir(parents=True)
-    shutil.rmtree(final, ignore_errors=True)
-    partial.rename(final)
+        _empty_folder(partial)
+        _empty_folder(image_partial)
+    _move_into_place(image_partial, layout.images_dir(scan_id))  # (None: stale images removed)
+    _move_into_place(partial, layout.clouds_dir(scan_id))
     write_json(marker, record)  # last: the done-marker
     return {**record, "built": True}
 
 
+def _empty_folder(folder: Path | None) -> None:
+    if folder is not None:
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir(parents=True)
+
+
+def _move_into_place(partial: Path | None, final: Path) -> None:
+    """Replace `final` by the finished `partial` folder (or just remove it, for None)."""
+    shutil.rmtree(final, ignore_errors=True)
+    if partial is not None:
+        partial.rename(final)
+
+
 def _build_into(
-    scan_dir: Path, cloud_dir: Path, cfg: BuildConfig, label_map_path, write_frames: bool
+    scan_dir: Path,
+    cloud_dir: Path,
+    image_dir: Path | None,
+    cfg: BuildConfig,
+    label_map_path,
+    write_frames: bool,
 ) -> dict:
     frames = ScanFrames.open(scan_dir, cfg, label_map_path)
     frames.label_audit.check_usable()  # labels that leave no ScanNet-20 point: refuse the scan
@@ -151,6 +186,7 @@ def _build_into(
         if decision.keyframe:
             keyframes.append(_write_cloud(cloud_dir, scan_dir.name, cut, cfg, keyframe=True))
             keyframes[-1]["index"] = len(keyframes) - 1
+            keyframes[-1].update(_keep_image(image_dir, frames.scan, frame))
         elif write_frames:
             others.append(_write_cloud(cloud_dir, scan_dir.name, cut, cfg, keyframe=False))
     skipped: dict[str, int] = {}
@@ -169,6 +205,7 @@ def _build_into(
         "keyframes": keyframes,
         "frames": others,
         "skipped": skipped,
+        "images_unreadable": sum("image_detail" in k for k in keyframes),
     }
 
 
@@ -186,6 +223,29 @@ def _warn_about_labels(scan_id: str, audit: LabelAudit) -> None:
             (audit.table or audit.source).name,
             ", ".join(audit.unmapped_labels),
         )
+
+
+def _keep_image(image_dir: Path | None, scan, frame: int) -> dict:
+    """Copy a keyframe's colour image into the scan's (partial) image folder (`Scan.color_image`:
+    the source's JPEG, else a lossless PNG); its entry fields. A colour image that is missing or
+    does not decode leaves the keyframe without one, said in `image_detail`. No folder: the
+    build keeps no images."""
+    if image_dir is None:
+        return {"image": None}
+    try:
+        data, suffix = scan.color_image(frame)  # only keyframes' colour is ever read
+    except INPUT_ERRORS as exc:
+        log.warning(
+            "scan %s keyframe %d kept without its colour image: %s", scan.scan_id, frame, exc
+        )
+        return {"image": None, "image_detail": f"{type(exc).__name__}: {exc}"}
+    rel = BuildLayout.image_rel(scan.scan_id, frame, suffix)
+    target = image_dir / Path(rel).name
+    try:
+        atomic_write_bytes(target, data)
+    except OSError as exc:
+        raise OutputError(f"cannot write {target}: {exc}") from exc
+    return {"image": rel, "image_bytes": len(data)}
 
 
 def _write_cloud(

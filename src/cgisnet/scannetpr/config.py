@@ -46,6 +46,11 @@ class BuildConfig:
     """Also store the cloud of every usable candidate frame of the train and val scans (not only
     the keyframes): stage 1 trains on them, as the official stage 1 trains on every 15th frame
     (SPEC B.2, E.6). Places (tuples, evaluation) are the keyframes either way."""
+    keyframe_images: bool = True
+    """Also keep each keyframe's colour image (what the image baselines, SIFT + BoW and NetVLAD,
+    read) as `images/<scan>/<frame:06d>.jpg`: the source's JPEG bytes unchanged, or a lossless
+    `.png` of the decoded colour when the source stores no JPEG. A copy inside the build folder,
+    so the build still works after the scans are moved. Only keyframes get one."""
     depth_max_m: float | None = None
     """Depth beyond this (metres) is ignored when building the official AABB. None = no limit
     (Open3D's default truncation of 1000 m, i.e. effectively none, as the official code)."""
@@ -82,6 +87,8 @@ class BuildConfig:
             raise ValueError("need 0 <= visible_near_m < visible_far_m")
         if self.positive_m > self.negative_m:
             raise ValueError("positive_m must not exceed negative_m")
+        if not isinstance(self.keyframe_images, bool):
+            raise ValueError(f"keyframe_images must be true or false, got {self.keyframe_images!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict of every field."""

@@ -284,7 +284,7 @@ class _ScanRun:
         return report
 
     def damaged(self, scans: list[str]) -> list[str]:
-        """Scans whose record lists a cloud that is not on disk as written."""
+        """Scans whose record lists a cloud or keyframe image that is not on disk as written."""
         layout = BuildLayout(self.out)
         return [
             s
@@ -293,12 +293,13 @@ class _ScanRun:
         ]
 
     def rebuild_damaged(self, scans: list[str], report: BuildReport) -> None:
-        """Before the manifest: rebuild (once) every scan whose clouds are not as recorded."""
+        """Before the manifest: rebuild (once) every scan whose clouds or images are not as
+        recorded."""
         damaged = self.damaged(scans)
         if not damaged:
             return
         log.warning(
-            "%d scan(s) list clouds missing or changed on disk, rebuilding: %s",
+            "%d scan(s) list clouds or images missing or changed on disk, rebuilding: %s",
             len(damaged),
             ", ".join(damaged),
         )
@@ -308,6 +309,6 @@ class _ScanRun:
         still = self.damaged(damaged)
         if still:
             raise BuildError(
-                f"{self.out}: the clouds of {', '.join(still)} are missing again after a rebuild; "
-                "is another process writing into this folder?"
+                f"{self.out}: the clouds or images of {', '.join(still)} are missing again after a "
+                "rebuild; is another process writing into this folder?"
             )

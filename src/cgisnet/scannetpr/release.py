@@ -3,7 +3,10 @@
 Release layout per scan: `scans/<scan>/input_pcd_0mean/<scan>_<i>_sub.ply` (keyframe clouds,
 camera frame, zero-meaned; properties x y z float32, red green blue uint8, class int32),
 `scans/<scan>/input_pcd/<scan>_<i>_sub.ply` (the same clouds before zero-meaning; not listed in the
-README and maybe absent from the Drive copy), `scans/<scan>/pose/<i>.txt` and `scans/<scan>/<scan>.txt`.
+README and maybe absent from the Drive copy), `scans/<scan>/pose/<i>.txt` and `scans/<scan>/<scan>.txt`,
+and, where the release has them, the colour frames `scans/<scan>/color/<i>.jpg`: a keyframe's
+`image` is that file (absolute path, left where it is, checked to decode), else null (counted in
+`images_unreadable`, with why in `image_detail`).
 
 A keyframe's place position is the world centroid of its *un-meaned* cloud mapped by pose i
 (SPEC F.2). Without `input_pcd/` that position cannot be recovered — the zero-meaned files keep only
@@ -25,6 +28,7 @@ from cgisnet.io.artifacts import RECORD_FORMAT
 from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.errors import FormatError, InputError
 from cgisnet.io.hashing import stable_hash
+from cgisnet.io.images import read_rgb_image
 from cgisnet.io.jsonio import read_json_or_none, write_json
 from cgisnet.io.layout import BuildLayout
 from cgisnet.scannetpr.clouds import is_up_to_date
@@ -57,8 +61,23 @@ def release_frames(scan_dir: Path) -> dict[int, Path]:
     return dict(sorted(frames.items()))
 
 
-def read_release_scan(scan_dir: Path, centroid_fallback: str = "error") -> dict:
-    """One release scan as a keyframes record (`recipe = "release"`, clouds left where they are)."""
+def release_image(scan_dir: Path, frame: int) -> dict:
+    """A release keyframe's image fields: `color/<frame>.jpg` (absolute) when it is there and
+    decodes, else `image` null and `image_detail` saying why."""
+    path = scan_dir / "color" / f"{int(frame)}.jpg"
+    try:
+        read_rgb_image(path)
+        size = path.stat().st_size
+    except INPUT_ERRORS as exc:
+        return {"image": None, "image_detail": f"{type(exc).__name__}: {exc}"}
+    return {"image": path.as_posix(), "image_bytes": size}
+
+
+def read_release_scan(
+    scan_dir: Path, centroid_fallback: str = "error", keyframe_images: bool = True
+) -> dict:
+    """One release scan as a keyframes record (`recipe = "release"`, clouds and colour images
+    left where they are; with `keyframe_images` off, no image is looked for)."""
     from cgisnet.scannet import read_pose, scene_id_of
 
     scan_dir = Path(scan_dir).resolve()
@@ -107,8 +126,12 @@ def read_release_scan(scan_dir: Path, centroid_fallback: str = "error") -> dict:
                 "centroid_source": source,
                 "num_points": len(meaned.xyz),
                 "recipe": "release",
+                **(release_image(scan_dir, frame) if keyframe_images else {"image": None}),
             }
         )
+    unreadable = sum("image_detail" in k for k in keyframes)
+    if unreadable:
+        log.warning("release scan %s: %d keyframe(s) without a colour image", scan_id, unreadable)
     skipped = {SKIP_INVALID_POSE: len(decisions) - len(keyframes)} if decisions != [] else {}
     return {
         "format": RECORD_FORMAT,
@@ -122,6 +145,7 @@ def read_release_scan(scan_dir: Path, centroid_fallback: str = "error") -> dict:
         "candidates": [d.to_json() for d in decisions],
         "keyframes": keyframes,
         "skipped": {k: v for k, v in skipped.items() if v},
+        "images_unreadable": unreadable,
     }
 
 
@@ -148,7 +172,7 @@ def import_release_scans(
         ):
             continue
         try:
-            record = read_release_scan(scan_dir, centroid_fallback)
+            record = read_release_scan(scan_dir, centroid_fallback, cfg.keyframe_images)
         except ReleaseError:
             raise
         except INPUT_ERRORS as exc:
