@@ -18,6 +18,7 @@ import numpy as np
 
 from cgisnet.io.errors import FormatError
 from cgisnet.io.jsonio import read_json
+from cgisnet.io.layout import POINT_KINDS
 
 MANIFEST_FORMAT = "cgisnet.build.manifest/1"
 RECORD_FORMAT = "cgisnet.build.keyframes/1"
@@ -309,8 +310,9 @@ def read_scan_record(path: str | Path) -> dict:
 def check_scan_record(doc: dict, path: Path) -> None:
     """The fields `finish_build` reads: scan / scene / status strings, error a string or null,
     has_labels a bool, keyframes (`checked_keyframe`, and the optional colour image: `image` a
-    string or null, `image_bytes` and `image_detail` when given), the other stored frames ({frame,
-    cloud, num_points}), candidates a list, skipped {reason: count}, images_unreadable a count.
+    string or null, `image_bytes` and `image_detail` when given; likewise the point baselines'
+    clouds `points4096` / `points8192`), the other stored frames ({frame, cloud, num_points}),
+    candidates a list, skipped {reason: count}, images_unreadable and points4096_refused counts.
     Absent ones take their defaults."""
     for key in ("scan", "scene", "status"):
         if key in doc:
@@ -323,6 +325,7 @@ def check_scan_record(doc: dict, path: Path) -> None:
     for n, entry in enumerate(keyframes):
         checked_keyframe(entry, path, f"keyframes[{n}]")
         _check_keyframe_image(entry, path, f"keyframes[{n}]")
+        _check_keyframe_points(entry, path, f"keyframes[{n}]")
     for n, entry in enumerate(checked_list(doc.get("frames", []), path, "frames")):
         where = f"frames[{n}]"
         if not isinstance(entry, Mapping):
@@ -337,6 +340,7 @@ def check_scan_record(doc: dict, path: Path) -> None:
     for reason, count in skipped.items():
         checked_int(count, path, f"skipped.{reason}")
     checked_int(doc.get("images_unreadable", 0), path, "images_unreadable")
+    checked_int(doc.get("points4096_refused", 0), path, "points4096_refused")
 
 
 def _check_keyframe_image(entry: Mapping, path: Path, where: str) -> None:
@@ -348,3 +352,18 @@ def _check_keyframe_image(entry: Mapping, path: Path, where: str) -> None:
         checked_int(entry["image_bytes"], path, f"{where}.image_bytes")
     if "image_detail" in entry:
         checked_str(entry["image_detail"], path, f"{where}.image_detail")
+
+
+def _check_keyframe_points(entry: Mapping, path: Path, where: str) -> None:
+    """A record keyframe's point-baseline fields, per kind (`layout.POINT_KINDS`): the path a
+    string or null (absent: none), `<kind>_bytes` a size, `<kind>_detail` why there is none,
+    `<kind>_grid_m` the grid the cloud was made with."""
+    for kind in POINT_KINDS:
+        if entry.get(kind) is not None:
+            checked_str(entry[kind], path, f"{where}.{kind}")
+        if f"{kind}_bytes" in entry:
+            checked_int(entry[f"{kind}_bytes"], path, f"{where}.{kind}_bytes")
+        if f"{kind}_detail" in entry:
+            checked_str(entry[f"{kind}_detail"], path, f"{where}.{kind}_detail")
+        if f"{kind}_grid_m" in entry:
+            checked_positive(entry[f"{kind}_grid_m"], path, f"{where}.{kind}_grid_m")

@@ -7,6 +7,8 @@ A build folder (written by `cgisnet build`, read by every later step):
     clouds/<scan>/<frame:06d>.ply  keyframe clouds (camera frame, zero-meaned; `io.cloud`)
     clouds/<scan>/frames/<frame>.ply  the other usable candidate frames (train / val scans)
     images/<scan>/<frame:06d>.jpg  keyframe colour images (the source's JPEG; `.png` if it had none)
+    points4096/<scan>/<frame:06d>.ply  the authors' 4,096-point clouds (PointNetVLAD, MinkLoc3D)
+    points8192/<scan>/<frame:06d>.ply  indoor DH3D's 8,192-point clouds (xyz + rgb)
     tuples/<split>.json            training pairs: positives < 2 m, negatives > 4 m, per scan
     eval/<split>.json              evaluation ground truth: database ids, queries, true matches
     segmentation/<split>.json      stage 1's clouds of a split: every usable candidate frame
@@ -31,6 +33,9 @@ from pathlib import Path
 MANIFEST_NAME = "manifest.json"
 CONFIG_NAME = "config.json"
 LOCK_NAME = ".build.lock"
+POINT_KINDS = ("points4096", "points8192")
+"""The point baselines' fixed-size keyframe clouds (`scannetpr.baseline_clouds`): each kind is a
+folder of the build, a BuildConfig switch and a keyframe field of the same name."""
 
 
 def keyframe_id(scan: str, frame: int) -> str:
@@ -100,6 +105,18 @@ class BuildLayout:
             raise ValueError(f"keyframe image suffix must be .jpg or .png, got {suffix!r}")
         return f"images/{scan}/{int(frame):06d}{suffix}"
 
+    def points_dir(self, kind: str, scan: str) -> Path:
+        return self.root / _point_kind(kind) / scan
+
+    def partial_points_dir(self, kind: str, scan: str) -> Path:
+        """Where a scan's clouds of one point kind are written before the folder is renamed."""
+        return self.root / _point_kind(kind) / f".{scan}.partial"
+
+    @staticmethod
+    def points_rel(kind: str, scan: str, frame: int) -> str:
+        """A keyframe's fixed-size cloud of one point kind (`POINT_KINDS`)."""
+        return f"{_point_kind(kind)}/{scan}/{int(frame):06d}.ply"
+
     @staticmethod
     def segmentation_rel(split: str) -> str:
         return f"segmentation/{split}.json"
@@ -115,6 +132,12 @@ class BuildLayout:
     def resolve(self, rel: str | Path) -> Path:
         """An artifact's recorded path: relative paths are relative to the build folder."""
         return self.root / rel
+
+
+def _point_kind(kind: str) -> str:
+    if kind not in POINT_KINDS:
+        raise ValueError(f"point kind must be one of {POINT_KINDS}, got {kind!r}")
+    return kind
 
 
 @dataclass(frozen=True)

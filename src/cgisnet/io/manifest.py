@@ -25,7 +25,7 @@ from cgisnet.io.artifacts import (
 )
 from cgisnet.io.errors import FormatError, InputError, MissingInputError
 from cgisnet.io.jsonio import read_json
-from cgisnet.io.layout import BuildLayout
+from cgisnet.io.layout import POINT_KINDS, BuildLayout
 
 
 @dataclass(frozen=True)
@@ -53,21 +53,28 @@ class Keyframe:
     image: str | None = None
     """The keyframe's colour image (what image baselines read), relative to the build folder
     (absolute for the release reader); None when the build kept no image for it."""
+    points4096: str | None = None
+    """The authors' 4,096-point geometry-only cloud (PointNetVLAD, MinkLoc3D), relative to the
+    build folder; None when the build made none for it (refused: too few points in its box)."""
+    points8192: str | None = None
+    """Indoor DH3D's 8,192-point RGB cloud, relative to the build folder; None when the build made
+    none."""
 
     @classmethod
     def from_json(cls, entry: Any, path: Path, where: str) -> Keyframe:
         """A manifest entry, every field checked (`checked_keyframe` + id, split, scene, scan,
-        the optional image)."""
+        the optional image and point-baseline clouds)."""
         fields = checked_keyframe(entry, path, where, recipe="")
         names = {
             key: checked_str(field_of(entry, key, path, where), path, f"{where}.{key}")
             for key in ("id", "split", "scan")
         }
         scene = checked_str(entry.get("scene", names["scan"]), path, f"{where}.scene")
-        image = entry.get("image")
-        if image is not None:
-            image = checked_str(image, path, f"{where}.image")
-        return cls(**names, scene=scene, image=image, **fields)
+        optional = {}
+        for key in ("image", *POINT_KINDS):
+            value = entry.get(key)
+            optional[key] = None if value is None else checked_str(value, path, f"{where}.{key}")
+        return cls(**names, scene=scene, **optional, **fields)
 
 
 @dataclass(frozen=True)
@@ -149,6 +156,30 @@ class Manifest:
                 "kept none: re-run `cgisnet build` with keyframe_images=true, the default)"
             )
         return self.layout.resolve(keyframe.image)
+
+    def points_path(self, keyframe: Keyframe, kind: str) -> Path:
+        """The keyframe's fixed-size cloud of `kind` ("points4096": the authors' 4,096-point
+        geometry-only cloud; "points8192": indoor DH3D's 8,192-point RGB cloud); an InputError
+        when the build has none for it, saying why."""
+        if kind not in POINT_KINDS:
+            raise ValueError(f"point kind must be one of {POINT_KINDS}, got {kind!r}")
+        rel = getattr(keyframe, kind)
+        if rel is not None:
+            return self.layout.resolve(rel)
+        sources = self.doc.get("sources")
+        release = isinstance(sources, dict) and sources.get("format") == "scannetpr-release"
+        if release:
+            why = "a build read from the authors' release has none: build from the scans"
+        elif not (self.doc.get("config") or {}).get(kind) or kind != "points4096":
+            why = f"the build made none: re-run `cgisnet build` with {kind}=true, the default"
+        else:  # only the 4,096-point cloud is ever refused
+            why = (
+                "its depth box holds fewer than 4,096 reconstruction points; see points4096_detail "
+                f"in {BuildLayout.scan_record_rel(keyframe.scan)}"
+            )
+        raise InputError(
+            f"{self.layout.manifest}: keyframe {keyframe.id} has no {kind} cloud ({why})"
+        )
 
     def _listed(self, kind: str, split: str) -> Path:
         rel = (self.doc.get(kind) or {}).get(split)

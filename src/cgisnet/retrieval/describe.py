@@ -1,10 +1,10 @@
 """The one descriptor loop: keyframes of a build → (N, dim) descriptors, for extraction,
 evaluation and training-time validation alike.
 
-Clouds (or, for an image describer, the keyframes' colour images) are read in batches of
-`batch_size` (one batch in memory at a time) and handed to the describer with their keys; a
-describer that works from keys alone (e.g. the stage-2 feature cache) is handed `None` per
-keyframe. The seconds reported count the describer's work only, not reading the files.
+Clouds (or, for an image describer, the keyframes' colour images; for a point baseline, its
+fixed-size clouds) are read in batches of `batch_size` (one batch in memory at a time) and handed
+to the describer with their keys; a describer that works from keys alone (e.g. the stage-2
+feature cache) is handed `None` per keyframe. The seconds reported count the describer's work only, not reading the files.
 """
 
 from __future__ import annotations
@@ -18,7 +18,9 @@ from tqdm import tqdm
 from cgisnet.io.cloud import Cloud, read_cloud_ply
 from cgisnet.io.errors import FormatError, MissingInputError
 from cgisnet.io.images import read_rgb_image
+from cgisnet.io.layout import POINT_KINDS
 from cgisnet.io.manifest import Keyframe, Manifest
+from cgisnet.io.ply import read_ply, vertex_table
 from cgisnet.retrieval.describer import Describer, check_descriptors, describer_input
 
 
@@ -53,6 +55,40 @@ def read_images(manifest: Manifest, keyframes: Sequence[Keyframe]) -> list[np.nd
     return images
 
 
+def read_points_ply(path) -> Cloud:
+    """A point baseline's cloud file (`points4096/` x y z; `points8192/` x y z + red green blue)
+    as a `Cloud`: rgb zeros when the file has no colour, label zeros when it has no label; a
+    NaN or infinite coordinate is a FormatError naming the file."""
+    ply = read_ply(path)
+    vertex = vertex_table(path, ply, ("x", "y", "z"), finite=("x", "y", "z"))
+    names = vertex.dtype.names or ()
+    xyz = np.stack([vertex[k] for k in ("x", "y", "z")], axis=1).astype(np.float32)
+    rgb = np.zeros((len(xyz), 3), np.uint8)
+    if all(k in names for k in ("red", "green", "blue")):
+        rgb = np.stack([vertex[k] for k in ("red", "green", "blue")], axis=1).astype(np.uint8)
+    label = np.zeros(len(xyz), np.int32)
+    if "label" in names:
+        label = np.asarray(vertex["label"]).astype(np.int32)
+    return Cloud(xyz=xyz, rgb=rgb, label=label)
+
+
+def read_point_clouds(manifest: Manifest, keyframes: Sequence[Keyframe], kind: str) -> list[Cloud]:
+    """The `kind` clouds ("points4096" / "points8192") of `keyframes`. A keyframe without one is
+    an error naming it (`Manifest.points_path` says why), as a missing file is: leaving it out
+    would change the database and the queries."""
+    clouds = []
+    for kf in keyframes:
+        path = manifest.points_path(kf, kind)
+        try:
+            clouds.append(read_points_ply(path))
+        except MissingInputError as exc:
+            raise FormatError(
+                path, "file", f"the {kind} cloud of keyframe {kf.id} (listed in manifest.json)",
+                "missing",
+            ) from exc  # fmt: skip
+    return clouds
+
+
 def read_inputs(
     describer: Describer, manifest: Manifest, keyframes: Sequence[Keyframe]
 ) -> list[Cloud] | list[np.ndarray] | list[None]:
@@ -62,6 +98,8 @@ def read_inputs(
         return read_clouds(manifest, keyframes)
     if reads == "images":
         return read_images(manifest, keyframes)
+    if reads in POINT_KINDS:
+        return read_point_clouds(manifest, keyframes, reads)
     return [None] * len(keyframes)
 
 

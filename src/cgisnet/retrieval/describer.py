@@ -23,9 +23,12 @@ log = logging.getLogger(__name__)
 BUILTIN_METHODS = ("random", "histogram")
 
 
-INPUTS = ("clouds", "images", "keys")
+INPUTS = ("clouds", "images", "points4096", "points8192", "keys")
 """What a describer reads (its `reads` attribute): the keyframe clouds (the default), the
-keyframes' colour images ((H, W, 3) uint8 RGB arrays, the image baselines), or the keys alone."""
+keyframes' colour images ((H, W, 3) uint8 RGB arrays, the image baselines), the point baselines'
+fixed-size clouds as `Cloud`s ("points4096": the authors' 4,096-point geometry-only clouds,
+camera frame, not zero-meaned, rgb and label zeros; "points8192": indoor DH3D's 8,192-point RGB
+clouds, label zeros), or the keys alone."""
 
 
 @runtime_checkable
@@ -33,8 +36,9 @@ class Describer(Protocol):
     """Keyframes → (B, dim) float32 descriptors with unit rows (compared by plain L2).
 
     What it is handed is its `reads` attribute (`INPUTS`; absent = "clouds"): the keyframe
-    clouds, the keyframes' colour images, or `None` per keyframe for a describer that works from
-    the keys alone (e.g. one reading cached features; `needs_clouds = False` says the same).
+    clouds, the keyframes' colour images, the 4,096- or 8,192-point baseline clouds, or `None`
+    per keyframe for a describer that works from the keys alone (e.g. one reading cached
+    features; `needs_clouds = False` says the same).
     """
 
     name: str
@@ -54,7 +58,8 @@ class Describer(Protocol):
 
 
 def describer_input(describer: Describer) -> str:
-    """What `describe` is handed: "clouds", "images" or "keys" (`INPUTS`)."""
+    """What `describe` is handed: "clouds", "images", "points4096", "points8192" or "keys"
+    (`INPUTS`)."""
     reads = getattr(describer, "reads", None)
     if reads is None:
         return "clouds" if getattr(describer, "needs_clouds", True) else "keys"
@@ -64,7 +69,7 @@ def describer_input(describer: Describer) -> str:
 
 
 def needs_clouds(describer: Describer) -> bool:
-    """Whether `describe` reads the clouds (False: images or keys)."""
+    """Whether `describe` reads the keyframe clouds (False: images, baseline clouds or keys)."""
     return describer_input(describer) == "clouds"
 
 

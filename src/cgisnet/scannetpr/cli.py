@@ -121,7 +121,7 @@ def format_summary(report: BuildReport, out: Path) -> str:
 
 def _unused_input_lines(summary: dict) -> list[str]:
     """What was read but not used: unmapped labels, unlabelled scans, NaN vertices, keyframe
-    colour images that do not read."""
+    colour images that do not read, keyframes refused a 4,096-point cloud."""
     lines = []
     unmapped = summary.get("labels_unmapped", {})
     if unmapped:
@@ -150,6 +150,13 @@ def _unused_input_lines(summary: dict) -> list[str]:
             f"keyframes kept without a colour image (unreadable; see 'image_detail' in the "
             f"scan's record): {sum(unreadable.values())} in {len(unreadable)} scan(s): "
             + ", ".join(f"{s} {n}" for s, n in sorted(unreadable.items()))
+        )
+    refused = summary.get("points4096_refused", {})
+    if refused:
+        lines.append(
+            f"keyframes without a 4,096-point cloud (fewer than 4,096 points in the depth box; see "
+            f"'points4096_detail' in the scan's record): {sum(refused.values())} in "
+            f"{len(refused)} scan(s): " + ", ".join(f"{s} {n}" for s, n in sorted(refused.items()))
         )
     return lines
 

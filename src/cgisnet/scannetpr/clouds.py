@@ -1,13 +1,15 @@
 """The per-scan step: candidate frames → crops → keyframe selection → cloud PLYs (+ keyframe
-colour images) + keyframes.json.
+colour images, + the point baselines' 4,096- and 8,192-point clouds) + keyframes.json.
 
 A pure function of (scan folder, config): the same inputs give the same bytes. Clouds are written
-to `clouds/.<scan>.partial/` and renamed to `clouds/<scan>/`, keyframe images likewise through
-`images/.<scan>.partial/`; `scans/<scan>/keyframes.json` is written last and is the step's
+to `clouds/.<scan>.partial/` and renamed to `clouds/<scan>/`, keyframe images and the baseline
+clouds likewise through `images/.<scan>.partial/`, `points4096/.<scan>.partial/` and
+`points8192/.<scan>.partial/`; `scans/<scan>/keyframes.json` is written last and is the step's
 done-marker, so a build killed at any moment redoes at most the scans that were in flight. Bad
 input never raises out of `build_scan`: a scan that cannot be read at all gets a `failed` record
 naming why; a bad frame is skipped and recorded with its reason; a keyframe whose colour image
-cannot be read keeps its cloud (the place is made from depth) and is recorded without an image.
+cannot be read keeps its cloud (the place is made from depth) and is recorded without an image;
+one whose depth box holds too few points for the 4,096-point cloud is recorded without one.
 """
 
 from __future__ import annotations
@@ -18,25 +20,34 @@ import stat
 from pathlib import Path
 
 from cgisnet.io.artifacts import RECORD_FORMAT, check_scan_record
-from cgisnet.io.atomic import atomic_write_bytes
-from cgisnet.io.cloud import write_cloud_ply
 from cgisnet.io.errors import CgisnetError, FormatError
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import read_json_or_none, write_json
-from cgisnet.io.layout import BuildLayout
+from cgisnet.io.layout import POINT_KINDS, BuildLayout
 from cgisnet.scannet.label_audit import UNMAPPED_WARN_FRACTION, LabelAudit
 from cgisnet.scannet.splits import scene_id_of
 from cgisnet.scannetpr.config import BuildConfig
 from cgisnet.scannetpr.fingerprint import tree_fingerprint
-from cgisnet.scannetpr.frames import INPUT_ERRORS, FrameOutcome, ScanFrames, stored_cloud
+from cgisnet.scannetpr.frames import INPUT_ERRORS, ScanFrames
+from cgisnet.scannetpr.keyframe_files import (
+    OutputError,
+    keep_baseline_clouds,
+    keep_image,
+    write_cloud,
+)
 from cgisnet.scannetpr.keyframes import Decision, KeyframeSelector, candidate_frames
 
 log = logging.getLogger(__name__)
 
 
-class OutputError(OSError):
-    """Writing the build's own output failed (disk full, permissions): never recorded as a scan
-    failure, because it says nothing about the scan; it stops the build."""
+STORED_FILES = (
+    ("cloud", "bytes"),
+    ("image", "image_bytes"),
+    ("points4096", "points4096_bytes"),
+    ("points8192", "points8192_bytes"),
+)
+"""(path field, size field) of every file a record entry may list: a path is a string or null
+(none kept), the size the file's as written."""
 
 
 def scan_inputs(scan_dir: Path, label_map_path: Path | None) -> list[Path]:
@@ -48,7 +59,7 @@ def is_up_to_date(
     record: dict | None, out: Path, config_hash: str, fingerprint: str, frames: bool = False
 ) -> bool:
     """A record is current if it was made with this config from these inputs (and with or without
-    the frame clouds, as asked now) and its clouds and keyframe images exist as written."""
+    the frame clouds, as asked now) and every file it lists exists as written."""
     if not isinstance(record, dict) or record.get("format") != RECORD_FORMAT:
         return False
     try:  # a damaged record is not current: the scan is rebuilt, not a traceback
@@ -63,23 +74,23 @@ def is_up_to_date(
 
 
 def damaged_clouds(out: Path, record: dict) -> list[str]:
-    """The clouds and keyframe images a record lists that are not on disk as written (missing,
-    or of another size where the record carries it): a record may only be trusted when this is
-    empty."""
+    """The files a record lists (`STORED_FILES`: clouds, keyframe images, baseline clouds) that
+    are not on disk as written (missing, or of another size where the record carries it): a
+    record may only be trusted when this is empty."""
     layout = BuildLayout(out)
     damaged = []
     entries = [record.get(k, []) for k in ("keyframes", "frames")]
     if not all(isinstance(e, list) for e in entries):
         return ["<keyframes / frames not lists>"]
     for entry in [*entries[0], *entries[1]]:
-        cloud = entry.get("cloud") if isinstance(entry, dict) else None
-        image = entry.get("image") if isinstance(entry, dict) else None
-        if not isinstance(cloud, str) or not isinstance(image, str | None):
+        if (
+            not isinstance(entry, dict)
+            or not isinstance(entry.get("cloud"), str)
+            or not all(isinstance(entry.get(path), str | None) for path, _ in STORED_FILES)
+        ):
             damaged.append(repr(entry)[:60])
             continue
-        listed = [(cloud, entry.get("bytes"))]
-        if image is not None:
-            listed.append((image, entry.get("image_bytes")))
+        listed = [(entry[p], entry.get(b)) for p, b in STORED_FILES if entry.get(p) is not None]
         damaged.extend(rel for rel, size in listed if not _on_disk(layout, rel, size))
     return damaged
 
@@ -121,12 +132,12 @@ def build_scan(
         "frame_step": cfg.frame_step,
         "frames_written": frames,
     }
-    partial = layout.partial_clouds_dir(scan_id)
-    image_partial = layout.partial_images_dir(scan_id) if cfg.keyframe_images else None
-    _empty_folder(partial)
-    _empty_folder(image_partial)
+    folders = _output_folders(layout, scan_id, cfg)
+    partials = {kind: partial for kind, (partial, _) in folders.items()}
+    for partial in partials.values():
+        _empty_folder(partial)
     try:
-        record.update(_build_into(scan_dir, partial, image_partial, cfg, label_map_path, frames))
+        record.update(_build_into(scan_dir, partials, cfg, label_map_path, frames))
         record["status"] = "ok"
     except INPUT_ERRORS as exc:  # a scan that cannot be read is reported, never fatal for the build
         if isinstance(exc, OutputError):  # the machine's problem, not the scan's: stop
@@ -138,14 +149,32 @@ def build_scan(
             keyframes=[],
             frames=[],
             images_unreadable=0,
+            points4096_refused=0,
         )
         record.setdefault("candidates", [])
-        _empty_folder(partial)
-        _empty_folder(image_partial)
-    _move_into_place(image_partial, layout.images_dir(scan_id))  # (None: stale images removed)
-    _move_into_place(partial, layout.clouds_dir(scan_id))
+        for partial in partials.values():
+            _empty_folder(partial)
+    for partial, final in folders.values():  # (None: the kind is not kept, stale files removed)
+        _move_into_place(partial, final)
     write_json(marker, record)  # last: the done-marker
     return {**record, "built": True}
+
+
+def _output_folders(
+    layout: BuildLayout, scan_id: str, cfg: BuildConfig
+) -> dict[str, tuple[Path | None, Path]]:
+    """{kind: (partial folder, or None when the build keeps none of that kind; final folder)} of
+    the files the per-scan step writes, in the order they are moved into place (clouds last)."""
+    return {
+        "images": (layout.partial_images_dir(scan_id) if cfg.keyframe_images else None,
+                   layout.images_dir(scan_id)),
+        **{
+            kind: (layout.partial_points_dir(kind, scan_id) if getattr(cfg, kind) else None,
+                   layout.points_dir(kind, scan_id))
+            for kind in POINT_KINDS
+        },
+        "clouds": (layout.partial_clouds_dir(scan_id), layout.clouds_dir(scan_id)),
+    }  # fmt: skip
 
 
 def _empty_folder(folder: Path | None) -> None:
@@ -163,12 +192,13 @@ def _move_into_place(partial: Path | None, final: Path) -> None:
 
 def _build_into(
     scan_dir: Path,
-    cloud_dir: Path,
-    image_dir: Path | None,
+    folders: dict[str, Path | None],
     cfg: BuildConfig,
     label_map_path,
     write_frames: bool,
 ) -> dict:
+    """The scan's files into the partial `folders` (`_output_folders`); its record fields."""
+    cloud_dir = folders["clouds"]
     frames = ScanFrames.open(scan_dir, cfg, label_map_path)
     frames.label_audit.check_usable()  # labels that leave no ScanNet-20 point: refuse the scan
     _warn_about_labels(scan_dir.name, frames.label_audit)
@@ -184,11 +214,12 @@ def _build_into(
         decision = selector.consider(frame, cut.pose, cut.cloud.centroid_world)
         decisions.append(decision)
         if decision.keyframe:
-            keyframes.append(_write_cloud(cloud_dir, scan_dir.name, cut, cfg, keyframe=True))
+            keyframes.append(write_cloud(cloud_dir, scan_dir.name, cut, cfg, keyframe=True))
             keyframes[-1]["index"] = len(keyframes) - 1
-            keyframes[-1].update(_keep_image(image_dir, frames.scan, frame))
+            keyframes[-1].update(keep_image(folders["images"], frames.scan, frame))
+            keyframes[-1].update(keep_baseline_clouds(folders, frames, cut))
         elif write_frames:
-            others.append(_write_cloud(cloud_dir, scan_dir.name, cut, cfg, keyframe=False))
+            others.append(write_cloud(cloud_dir, scan_dir.name, cut, cfg, keyframe=False))
     skipped: dict[str, int] = {}
     for d in decisions:
         if not d.keyframe:
@@ -206,6 +237,7 @@ def _build_into(
         "frames": others,
         "skipped": skipped,
         "images_unreadable": sum("image_detail" in k for k in keyframes),
+        "points4096_refused": sum("points4096_detail" in k for k in keyframes),
     }
 
 
@@ -223,60 +255,3 @@ def _warn_about_labels(scan_id: str, audit: LabelAudit) -> None:
             (audit.table or audit.source).name,
             ", ".join(audit.unmapped_labels),
         )
-
-
-def _keep_image(image_dir: Path | None, scan, frame: int) -> dict:
-    """Copy a keyframe's colour image into the scan's (partial) image folder (`Scan.color_image`:
-    the source's JPEG, else a lossless PNG); its entry fields. A colour image that is missing or
-    does not decode leaves the keyframe without one, said in `image_detail`. No folder: the
-    build keeps no images."""
-    if image_dir is None:
-        return {"image": None}
-    try:
-        data, suffix = scan.color_image(frame)  # only keyframes' colour is ever read
-    except INPUT_ERRORS as exc:
-        log.warning(
-            "scan %s keyframe %d kept without its colour image: %s", scan.scan_id, frame, exc
-        )
-        return {"image": None, "image_detail": f"{type(exc).__name__}: {exc}"}
-    rel = BuildLayout.image_rel(scan.scan_id, frame, suffix)
-    target = image_dir / Path(rel).name
-    try:
-        atomic_write_bytes(target, data)
-    except OSError as exc:
-        raise OutputError(f"cannot write {target}: {exc}") from exc
-    return {"image": rel, "image_bytes": len(data)}
-
-
-def _write_cloud(
-    cloud_dir: Path, scan_id: str, cut: FrameOutcome, cfg: BuildConfig, keyframe: bool
-) -> dict:
-    """Write a frame's cloud into the scan's (partial) cloud folder; its record entry."""
-    rel = (BuildLayout.cloud_rel if keyframe else BuildLayout.frame_cloud_rel)(scan_id, cut.frame)
-    crop, cloud = cut.cloud, stored_cloud(cut.cloud)
-    target = cloud_dir / Path(rel).relative_to(f"clouds/{scan_id}")
-    try:
-        write_cloud_ply(target, cloud.xyz, cloud.rgb, cloud.label, cloud.centroid_camera)
-        size = target.stat().st_size  # recorded: a cloud of another size is not this one
-    except OSError as exc:
-        raise OutputError(f"cannot write {target}: {exc}") from exc
-    if not keyframe:
-        return {
-            "frame": cut.frame,
-            "cloud": rel,
-            "bytes": size,
-            "num_points": len(crop.points_camera),
-        }
-    return {
-        "frame": cut.frame,
-        "cloud": rel,
-        "bytes": size,
-        "pose": cut.pose,
-        "camera_centre": cut.pose[:3, 3],
-        "centroid_world": crop.centroid_world,
-        "centroid_camera": crop.centroid_camera,
-        "num_points": len(crop.points_camera),
-        "num_first_crop": crop.num_first_crop,
-        "num_sphere": crop.num_sphere,
-        "recipe": cfg.crop,
-    }

@@ -51,6 +51,17 @@ class BuildConfig:
     read) as `images/<scan>/<frame:06d>.jpg`: the source's JPEG bytes unchanged, or a lossless
     `.png` of the decoded colour when the source stores no JPEG. A copy inside the build folder,
     so the build still works after the scans are moved. Only keyframes get one."""
+    points4096: bool = True
+    """Also make each keyframe's 4,096-point geometry-only cloud by the authors' PointNetVLAD /
+    MinkLoc3D generator (`scannetpr.baseline_clouds.authors_points4096`: depth box crop of the
+    reconstruction, no sphere, adaptive grid, a uniform random 4,096 seeded by the keyframe id;
+    camera frame, not zero-meaned, not scaled) as `points4096/<scan>/<frame:06d>.ply`. A keyframe
+    whose box holds fewer than 4,096 points keeps its cloud and place and gets none (counted)."""
+    points8192: bool = True
+    """Also make each keyframe's 8,192-point RGB cloud by indoor DH3D's rule
+    (`scannetpr.baseline_clouds.dh3d_points8192`: the keyframe cloud cut to the 8,192 points
+    nearest its centroid and shuffled, or padded with random duplicates; seeded by the keyframe
+    id) as `points8192/<scan>/<frame:06d>.ply` (x y z + red green blue)."""
     depth_max_m: float | None = None
     """Depth beyond this (metres) is ignored when building the official AABB. None = no limit
     (Open3D's default truncation of 1000 m, i.e. effectively none, as the official code)."""
@@ -87,8 +98,9 @@ class BuildConfig:
             raise ValueError("need 0 <= visible_near_m < visible_far_m")
         if self.positive_m > self.negative_m:
             raise ValueError("positive_m must not exceed negative_m")
-        if not isinstance(self.keyframe_images, bool):
-            raise ValueError(f"keyframe_images must be true or false, got {self.keyframe_images!r}")
+        for name in ("keyframe_images", "points4096", "points8192"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict of every field."""

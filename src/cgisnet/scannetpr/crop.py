@@ -42,6 +42,10 @@ class FrameCloud:
     """Points of the reconstruction in the first crop (box or visible set)."""
     num_sphere: int
     """Points left after the sphere crop (before the grid)."""
+    box_points_camera: np.ndarray | None = None
+    """Official recipe: the first crop itself, (B, 3) float64 camera frame, every reconstruction
+    point in the depth box in reconstruction order (what the authors' 4,096-point generator
+    starts from, `baseline_clouds`, so a keyframe's box is cropped once); None for `visible`."""
 
 
 def depth_aabb(
@@ -160,6 +164,30 @@ def first_crop_region_world(
     return world.min(axis=0), world.max(axis=0)
 
 
+def camera_points_near_box(
+    xyz_world: np.ndarray, pose: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, camera-frame float64 points) of the reconstruction points that may lie in the
+    camera-frame box [lo, hi]: a superset (the world AABB of the box), in reconstruction order.
+
+    Pre-filtering in world space saves moving the whole reconstruction into the camera frame;
+    masks keep the original point order, so cropping what this returns gives exactly what
+    cropping the whole reconstruction would."""
+    wlo, whi = first_crop_region_world(pose, lo, hi)
+    cand = np.flatnonzero(box_mask(xyz_world, wlo, whi))
+    return cand, transform_points(invert_pose(pose), xyz_world[cand])
+
+
+def camera_points_in_box(
+    xyz_world: np.ndarray, pose: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, camera-frame float64 points) of the reconstruction points inside the closed
+    camera-frame box [lo, hi] (the official first crop), in reconstruction order."""
+    cand, pts = camera_points_near_box(xyz_world, pose, lo, hi)
+    keep = box_mask(pts, lo, hi)
+    return cand[keep], pts[keep]
+
+
 def frustum_box(intr: Intrinsics, near_m: float, far_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Camera-frame AABB of the frustum (near..far, image borders at pixel edges)."""
     xs = (np.array([-0.5, intr.width - 0.5]) - intr.cx) / intr.fx
@@ -192,11 +220,7 @@ def crop_frame(
             return None
     else:
         box = frustum_box(intr, cfg.visible_near_m, cfg.visible_far_m)
-    # Pre-filter in world space with a superset box; masks keep the original point order, so the
-    # result is identical to cropping the whole reconstruction.
-    wlo, whi = first_crop_region_world(pose, *box)
-    cand = np.flatnonzero(box_mask(xyz_world, wlo, whi))
-    pts = transform_points(invert_pose(pose), xyz_world[cand])
+    cand, pts = camera_points_near_box(xyz_world, pose, *box)
     if cfg.crop == "official":
         keep = box_mask(pts, *box)
     elif depth_m is not None:
@@ -214,6 +238,7 @@ def crop_frame(
     cand, pts = cand[keep], pts[keep]
     if len(pts) == 0:
         return None
+    box_points = pts if cfg.crop == "official" else None
     c0 = pts.mean(axis=0)
     in_sphere = squared_distance_to(pts, c0) < cfg.sphere_radius_m**2
     cand, pts = cand[in_sphere], pts[in_sphere]
@@ -231,4 +256,5 @@ def crop_frame(
         centroid_world=transform_points(pose, centroid[None])[0],
         num_first_crop=int(keep.sum()),
         num_sphere=len(pts),
+        box_points_camera=box_points,
     )

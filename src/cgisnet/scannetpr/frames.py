@@ -54,6 +54,10 @@ class FrameOutcome:
     detail: str = ""
     """For a corrupt frame, or an invalid pose read from a bad pose file: the error naming the
     file."""
+    depth_m: np.ndarray | None = None
+    """(H, W) metres (0 = missing) the cloud was cut with, kept so a keyframe's other clouds (the
+    point baselines' `scannetpr.baseline_clouds`) are cut from the same depth without decoding it
+    again; None when the frame was skipped."""
 
 
 @dataclass
@@ -130,7 +134,7 @@ class ScanFrames:
         )
         if cloud is None:
             return FrameOutcome(frame, pose, None, SKIP_EMPTY_CROP)
-        return FrameOutcome(frame, pose, cloud)
+        return FrameOutcome(frame, pose, cloud, depth_m=depth_m)
 
 
 def _finite_vertices(xyz: np.ndarray, mesh: Path) -> np.ndarray:

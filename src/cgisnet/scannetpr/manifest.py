@@ -36,7 +36,7 @@ def scan_keyframes(scan: str, record: dict) -> ScanKeyframes:
 def summarise(splits: dict[str, list[str]], records: dict[str, dict], evals: dict[str, dict]):
     """Counts per split, frames skipped per reason, scans failed with their reasons, and what was
     read but not used: labels that map to nothing, scans left unlabelled, NaN vertices, keyframe
-    colour images that could not be read."""
+    colour images that could not be read, keyframes refused a 4,096-point cloud."""
     per_split = {}
     skipped: dict[str, int] = {}
     failed = {}
@@ -65,8 +65,9 @@ def summarise(splits: dict[str, list[str]], records: dict[str, dict], evals: dic
 def _unused_input(records: dict[str, dict]) -> dict:
     """Per scan: labelled points whose label maps to nothing, why a scan with annotation files is
     unlabelled, vertices dropped for NaN coordinates, keyframes kept without their unreadable
-    colour image (only the scans that have any)."""
-    unmapped, unlabelled, nonfinite, images = {}, {}, {}, {}
+    colour image, keyframes without a 4,096-point cloud (too few points in the depth box; only
+    the scans that have any)."""
+    unmapped, unlabelled, nonfinite, images, refused = {}, {}, {}, {}, {}
     for s, rec in records.items():
         labels = rec.get("labels") or {}
         if labels.get("unmapped_points"):
@@ -77,12 +78,15 @@ def _unused_input(records: dict[str, dict]) -> dict:
             nonfinite[s] = rec["num_nonfinite_vertices"]
         if rec.get("images_unreadable"):
             images[s] = rec["images_unreadable"]
+        if rec.get("points4096_refused"):
+            refused[s] = rec["points4096_refused"]
     return {
         "unmapped_label_points": sum(v["unmapped_points"] for v in unmapped.values()),
         "labels_unmapped": unmapped,
         "scans_unlabelled": unlabelled,
         "nonfinite_vertices": nonfinite,
         "images_unreadable": images,
+        "points4096_refused": refused,
     }
 
 
@@ -103,12 +107,13 @@ def _segmentation_documents(splits: dict[str, list[str]], records: dict[str, dic
 
 
 def _check_clouds(layout: BuildLayout, records: dict[str, dict]) -> None:
-    """The manifest may list only clouds and images that are on disk as their records say."""
+    """The manifest may list only files (clouds, images, baseline clouds) that are on disk as
+    their records say."""
     for s, record in records.items():
         damaged = damaged_clouds(layout.root, record)
         if damaged:
             raise InputError(
-                f"{layout.root}: scan {s} lists {len(damaged)} cloud(s) or image(s) missing or "
+                f"{layout.root}: scan {s} lists {len(damaged)} file(s) missing or "
                 f"changed on disk (e.g. {damaged[0]}); something else wrote into the folder: "
                 "re-run the build"
             )
@@ -158,6 +163,8 @@ def finish_build(
                         "index": kf["index"],
                         "cloud": kf["cloud"],
                         "image": kf.get("image"),
+                        "points4096": kf.get("points4096"),
+                        "points8192": kf.get("points8192"),
                         "centroid_world": kf["centroid_world"],
                         "camera_centre": kf["camera_centre"],
                         "pose": kf["pose"],
@@ -185,6 +192,7 @@ def finish_build(
                 "num_candidates": len(records[s].get("candidates", [])),
                 "skipped": records[s].get("skipped", {}),
                 "images_unreadable": records[s].get("images_unreadable", 0),
+                "points4096_refused": records[s].get("points4096_refused", 0),
                 "record": layout.scan_record_rel(s),
             }
             for split, scans in splits.items()

@@ -284,7 +284,8 @@ class _ScanRun:
         return report
 
     def damaged(self, scans: list[str]) -> list[str]:
-        """Scans whose record lists a cloud or keyframe image that is not on disk as written."""
+        """Scans whose record lists a file (cloud, keyframe image, baseline cloud) that is not on
+        disk as written."""
         layout = BuildLayout(self.out)
         return [
             s
@@ -293,13 +294,12 @@ class _ScanRun:
         ]
 
     def rebuild_damaged(self, scans: list[str], report: BuildReport) -> None:
-        """Before the manifest: rebuild (once) every scan whose clouds or images are not as
-        recorded."""
+        """Before the manifest: rebuild (once) every scan whose files are not as recorded."""
         damaged = self.damaged(scans)
         if not damaged:
             return
         log.warning(
-            "%d scan(s) list clouds or images missing or changed on disk, rebuilding: %s",
+            "%d scan(s) list files missing or changed on disk, rebuilding: %s",
             len(damaged),
             ", ".join(damaged),
         )
@@ -309,6 +309,6 @@ class _ScanRun:
         still = self.damaged(damaged)
         if still:
             raise BuildError(
-                f"{self.out}: the clouds or images of {', '.join(still)} are missing again after a "
+                f"{self.out}: the files of {', '.join(still)} are missing again after a "
                 "rebuild; is another process writing into this folder?"
             )
