@@ -37,6 +37,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "cgisnet.train.cli_netvlad",
         "baseline: train NetVLAD on the keyframe images (VGG16 trunk, cached conv5 maps)",
     ),
+    "train-point": (
+        "cgisnet.train.cli_point",
+        "baseline: train a point-cloud baseline (PointNetVLAD, Indoor DH3D) on the keyframe clouds",
+    ),
     "extract": ("cgisnet.retrieval.cli_extract", "descriptors of a split's keyframes"),
     "evaluate": ("cgisnet.retrieval.cli_evaluate", "the paper's protocol -> results.json"),
     "query": ("cgisnet.retrieval.cli_query", "top-k places of a cloud from a saved database"),

@@ -140,3 +140,21 @@ def test_mismatched_inputs_are_refused():
         CGiSNet(kpfcnn, make_head(paper, 0))
     with pytest.raises(ValueError, match="do not exist"):
         PlaceHeadConfig(levels=(0, 7)).with_level_dims(kpfcnn.encoder.level_dims)
+
+
+def test_every_baseline_checkpoint_kind_points_at_its_module():
+    """`load_model_describer` dispatches on a checkpoint's kind: each registered kind must be the
+    one its module writes, and the named loader must exist."""
+    import importlib
+
+    from cgisnet.models.describer import BASELINE_CHECKPOINTS
+
+    written = {
+        "cgisnet.models.image_netvlad": "IMAGE_NETVLAD_KIND",
+        "cgisnet.models.pointnetvlad": "POINTNETVLAD_KIND",
+        "cgisnet.models.dh3d": "DH3D_KIND",
+    }
+    for kind, (module_name, function) in BASELINE_CHECKPOINTS.items():
+        module = importlib.import_module(module_name)
+        assert callable(getattr(module, function))
+        assert getattr(module, written[module_name]) == kind

@@ -8,6 +8,7 @@ evaluation is identical. `load_place_describer(path)` rebuilds one from a stage-
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -85,13 +86,22 @@ def load_place_describer(path: str | Path, device: str | torch.device = "cpu") -
     return PlaceDescriber(net.to(device).eval(), pipeline, name)
 
 
-def load_model_describer(path: str | Path, device: str | torch.device = "cpu"):
-    """The describer of any trained checkpoint, by its `kind`: CGiS-Net's stage 2, or the image
-    NetVLAD baseline; in eval mode on `device`."""
-    state = load_checkpoint(path, map_location="cpu")
-    if state.get("kind") == IMAGE_NETVLAD_KIND:
-        from cgisnet.models.image_netvlad import image_netvlad_describer
+BASELINE_CHECKPOINTS: dict[str, tuple[str, str]] = {
+    IMAGE_NETVLAD_KIND: ("cgisnet.models.image_netvlad", "image_netvlad_describer"),
+    "cgisnet.pointnetvlad/1": ("cgisnet.models.pointnetvlad", "pointnetvlad_describer"),
+    "cgisnet.indoor_dh3d/1": ("cgisnet.models.dh3d", "indoor_dh3d_describer"),
+}
+"""Checkpoint `kind` of each learned baseline → (module, `f(state, path, device)` that makes its
+describer); imported only when such a checkpoint is loaded."""
 
-        return image_netvlad_describer(state, path, device)
+
+def load_model_describer(path: str | Path, device: str | torch.device = "cpu"):
+    """The describer of any trained checkpoint, by its `kind`: CGiS-Net's stage 2, or a learned
+    baseline (`BASELINE_CHECKPOINTS`); in eval mode on `device`."""
+    state = load_checkpoint(path, map_location="cpu")
+    kind = state.get("kind")
+    if isinstance(kind, str) and kind in BASELINE_CHECKPOINTS:
+        module, function = BASELINE_CHECKPOINTS[kind]
+        return getattr(importlib.import_module(module), function)(state, path, device)
     net, pipeline, name = cgisnet_from_state(state, path)
     return PlaceDescriber(net.to(device).eval(), pipeline, name)

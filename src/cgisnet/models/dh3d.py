@@ -1,0 +1,373 @@
+"""Indoor DH3D (FD-SLAM's 6-D variant of DH3D, Du et al. ECCV 2020): the global branch, plain torch.
+
+BASELINES.md §5. A cloud of exactly `num_points` points (xyz + rgb) → a 256-d unit descriptor:
+
+1. kNN (k = 8) on all points; `backbone_local_dilate` → a 128-d local feature per point:
+   initconv (conv_pointset over all 6 channels, so colour enters only through neighbourhood
+   differences) + BN + ReLU + flex pooling; stage 1 (FlexConv 32→64→64, SE); stage 2 (1×1 conv,
+   FPS to `stage2_points`, FlexConv 64→128→128, SE, 3-NN upsampling, concat with the 1×1 output,
+   1×1 conv); plus a 1×1 shortcut of stage 1. Positions (kNN, FPS, FlexConv) are xyz only.
+2. The global head: FPS to `global_points`, FlexConv 128→256 + BN + ReLU, 3-NN upsampling; a
+   per-point attention 256→1024→1 (sigmoid); NetVLAD (`NetVLADLoupe`, on L2-normalised points,
+   assignments × attention, FC → 256 + BN, context gating); a final L2.
+
+FPS starts at the point nearest the centroid (DH3D: index 0 of a shuffled cloud), and stage 2 and
+the head share one FPS when they sample the same count (DH3D runs the same deterministic op twice).
+The network is thus a function of the point set: descriptors do not depend on point order.
+
+`dh3d_points` brings any `Cloud` to `num_points` by DH3D's rule; `IndoorDH3DDescriber` is the
+describer; checkpoints are `dh3d_checkpoint_fields` (kind `DH3D_KIND`) → `indoor_dh3d_describer`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from itertools import pairwise
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from cgisnet.data.inputs import canonicalise, content_key, draw_rng, keyed_rng, sample_of
+from cgisnet.io.cloud import Cloud
+from cgisnet.io.config import config_from_dict
+from cgisnet.io.errors import ConfigError, FormatError
+from cgisnet.models.checkpoint import config_dict
+from cgisnet.models.dh3d_layers import (
+    ConvPointSet,
+    FlexConv,
+    SEBlock,
+    farthest_point_sample,
+    flex_pool,
+    gather,
+    interpolate,
+    knn,
+    point_batch_norm,
+    three_nn,
+)
+from cgisnet.models.netvlad_loupe import NetVLADLoupe
+
+DH3D_KIND = "cgisnet.indoor_dh3d/1"
+"""The `kind` of an Indoor DH3D checkpoint."""
+DH3D_NAME = "Indoor DH3D"
+
+
+@dataclass(frozen=True)
+class IndoorDH3DConfig:
+    """Indoor DH3D's input rule and network widths (defaults: the paper's, BASELINES.md §5.1)."""
+
+    num_points: int = 8192
+    """Points per cloud: more → the nearest the centroid, fewer → padded with duplicates."""
+    use_colour: bool = True
+    """6-D input (xyz + rgb, FD-SLAM's variant); False = xyz only (upstream DH3D)."""
+    colour_scale: float = 1.0 / 255.0
+    """rgb (uint8) × this: [0, 1]. The fork's scaling is not recorded (a choice)."""
+    resample_seed: int = 0
+    """Mixed with each cloud's key to seed the shuffle / padding of `dh3d_points`."""
+    neighbours: int = 8
+    """k of every kNN (self included)."""
+    stage2_points: int = 1024
+    """FPS samples of stage 2 (num_points / 8)."""
+    global_points: int = 1024
+    """FPS samples of the global head (num_points / 8)."""
+    init_dim: int = 32
+    """initconv output."""
+    stage1_dim: int = 64
+    """Stage 1 width (and the 1×1 conv before stage 2)."""
+    stage2_dim: int = 128
+    """Stage 2 FlexConv width."""
+    local_dim: int = 128
+    """The local descriptor (backbone output)."""
+    global_dim: int = 256
+    """The global head's FlexConv output (NetVLAD's feature size D)."""
+    attention_dim: int = 1024
+    """Hidden width of the attention block."""
+    se_reduction: int = 4
+    """SE squeeze ratio (64 → 16)."""
+    num_clusters: int = 64
+    """NetVLAD clusters K."""
+    output_dim: int = 256
+    """Descriptor length."""
+    gating: bool = True
+    """Context gating after NetVLAD's FC."""
+
+    def __post_init__(self) -> None:
+        widths = (self.init_dim, self.stage1_dim, self.stage2_dim, self.local_dim,
+                  self.global_dim, self.attention_dim, self.num_clusters, self.output_dim)  # fmt: skip
+        if min(widths) < 1 or self.neighbours < 1 or self.se_reduction < 1:
+            raise ValueError("widths, clusters, neighbours and se_reduction must be >= 1")
+        for name in ("stage1_dim", "stage2_dim"):
+            if getattr(self, name) % self.se_reduction:
+                raise ValueError(f"{name} must divide by se_reduction {self.se_reduction}")
+        for name in ("stage2_points", "global_points"):
+            if not self.neighbours <= getattr(self, name) <= self.num_points:
+                raise ValueError(f"{name} must lie in [neighbours, num_points]")
+        if not self.colour_scale > 0:
+            raise ValueError(f"colour_scale must be > 0, got {self.colour_scale}")
+
+    @property
+    def in_dim(self) -> int:
+        return 6 if self.use_colour else 3
+
+
+class UnitConv(nn.Module):
+    """A 1×1 convolution on points (Linear) + BatchNorm + ReLU."""
+
+    def __init__(self, in_dim: int, out_dim: int) -> None:
+        super().__init__()
+        self.linear, self.bn = nn.Linear(in_dim, out_dim), nn.BatchNorm1d(out_dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.relu(point_batch_norm(self.bn, self.linear(x)))
+
+
+class FlexStack(nn.Module):
+    """FlexConvs, each + BatchNorm + ReLU, on one set of positions and neighbourhoods."""
+
+    def __init__(self, dims: Sequence[int]) -> None:
+        super().__init__()
+        self.convs = nn.ModuleList(FlexConv(a, b) for a, b in pairwise(dims))
+        self.bns = nn.ModuleList(nn.BatchNorm1d(d) for d in dims[1:])
+
+    def forward(self, x, xyz, neighbours):
+        for conv, bn in zip(self.convs, self.bns, strict=True):
+            x = F.relu(point_batch_norm(bn, conv(x, xyz, neighbours)))
+        return x
+
+
+@dataclass
+class Sampled:
+    """An FPS subset of a batch: its points, their kNN, and the 3-NN upsampling back."""
+
+    index: torch.Tensor  # (B, M) into the full cloud
+    xyz: torch.Tensor  # (B, M, 3)
+    neighbours: torch.Tensor  # (B, M, K) among the subset
+    up_index: torch.Tensor  # (B, N, 3) into the subset
+    up_weight: torch.Tensor  # (B, N, 3)
+
+
+@dataclass
+class PointGraph:
+    """Every neighbourhood of a batch, from xyz alone (no gradient), computed once per forward."""
+
+    xyz: torch.Tensor
+    neighbours: torch.Tensor
+    sampled: dict[int, Sampled]
+
+    @classmethod
+    def of(cls, xyz: torch.Tensor, k: int, counts: Sequence[int]) -> PointGraph:
+        sampled = {}
+        for m in dict.fromkeys(counts):
+            index = farthest_point_sample(xyz, m)
+            sub = gather(xyz, index)
+            sampled[m] = Sampled(index, sub, knn(sub, sub, k), *three_nn(xyz, sub))
+        return cls(xyz, knn(xyz, xyz, k), sampled)
+
+
+class DH3DBackbone(nn.Module):
+    """`backbone_local_dilate`: (B, N, in_dim) points → (B, N, local_dim) local features."""
+
+    def __init__(self, cfg: IndoorDH3DConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        s1, s2 = cfg.stage1_dim, cfg.stage2_dim
+        self.init_conv = ConvPointSet(cfg.in_dim, cfg.init_dim)
+        self.init_bn = nn.BatchNorm1d(cfg.init_dim)
+        self.stage1 = FlexStack((cfg.init_dim, s1, s1))
+        self.stage1_se = SEBlock(s1, cfg.se_reduction)
+        self.before_stage2 = UnitConv(s1, s1)
+        self.stage2 = FlexStack((s1, s2, s2))
+        self.stage2_se = SEBlock(s2, cfg.se_reduction)
+        self.stage2_concat = UnitConv(s2 + s1, cfg.local_dim)
+        self.shortcut = UnitConv(s1, cfg.local_dim)
+
+    def forward(self, points: torch.Tensor, graph: PointGraph) -> torch.Tensor:
+        nb = graph.neighbours
+        x = F.relu(point_batch_norm(self.init_bn, self.init_conv(points, nb)))
+        x = flex_pool(x, nb)
+        x1 = self.stage1_se(self.stage1(x, graph.xyz, nb), nb)
+        x2 = self.before_stage2(x1)
+        sub = graph.sampled[self.cfg.stage2_points]
+        y = self.stage2(gather(x2, sub.index), sub.xyz, sub.neighbours)
+        y = interpolate(self.stage2_se(y, sub.neighbours), sub.up_index, sub.up_weight)
+        return self.shortcut(x1) + self.stage2_concat(torch.cat([y, x2], dim=2))
+
+
+class DH3DGlobalHead(nn.Module):
+    """`global_before_assemble` + `globalatt_block` + NetVLAD + L2: local features → descriptor."""
+
+    def __init__(self, cfg: IndoorDH3DConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.assemble = FlexStack((cfg.local_dim, cfg.global_dim))
+        self.attention = UnitConv(cfg.global_dim, cfg.attention_dim)
+        self.attention_out = nn.Linear(cfg.attention_dim, 1)
+        self.netvlad = NetVLADLoupe(cfg.global_dim, cfg.num_clusters, cfg.output_dim,
+                                    gating=cfg.gating, add_batch_norm=True, final_l2=True)  # fmt: skip
+
+    def point_features(self, local: torch.Tensor, graph: PointGraph):
+        """(B, N, global_dim) features and (B, N) attention weights."""
+        sub = graph.sampled[self.cfg.global_points]
+        y = self.assemble(gather(local, sub.index), sub.xyz, sub.neighbours)
+        y = interpolate(y, sub.up_index, sub.up_weight)
+        attention = torch.sigmoid(self.attention_out(self.attention(y))).squeeze(2)
+        return y, attention
+
+    def forward(self, local: torch.Tensor, graph: PointGraph) -> torch.Tensor:
+        y, attention = self.point_features(local, graph)
+        # DH3D L2-normalises each point before the assignment (the loupe does not)
+        return self.netvlad(F.normalize(y, p=2, dim=2), attention)
+
+
+class IndoorDH3D(nn.Module):
+    """(B, num_points, in_dim) points (xyz zero-meaned, rgb scaled) → (B, output_dim) unit rows."""
+
+    def __init__(self, cfg: IndoorDH3DConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.backbone, self.head = DH3DBackbone(cfg), DH3DGlobalHead(cfg)
+
+    @property
+    def dim(self) -> int:
+        return self.cfg.output_dim
+
+    def graph(self, points: torch.Tensor) -> PointGraph:
+        cfg = self.cfg
+        counts = (cfg.stage2_points, cfg.global_points)
+        return PointGraph.of(points[..., :3].contiguous(), cfg.neighbours, counts)
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        cfg = self.cfg
+        if points.ndim != 3 or points.shape[1:] != (cfg.num_points, cfg.in_dim):
+            raise ValueError(f"expected points (B, {cfg.num_points}, {cfg.in_dim}), "
+                             f"got {tuple(points.shape)}")  # fmt: skip
+        graph = self.graph(points)
+        return self.head(self.backbone(points, graph), graph)
+
+
+def build_indoor_dh3d(cfg: IndoorDH3DConfig, seed: int = 0) -> IndoorDH3D:
+    """The network with weights initialised from `seed` (the global RNG is left untouched)."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return IndoorDH3D(cfg)
+
+
+def dh3d_points(
+    cloud: Cloud, key: str | None, cfg: IndoorDH3DConfig, draw: int | None = None
+) -> np.ndarray:
+    """A cloud of any size → (num_points, in_dim) float32 network input, by DH3D's rule.
+
+    The points are first put in canonical order (x, y, z, r, g, b), so the result depends on the
+    point set and `key` only. xyz minus its mean (DH3D's loader), rgb × `colour_scale`. More than
+    `num_points`: the `num_points` nearest the centroid (stable sort), shuffled; otherwise every
+    point plus `num_points − n` duplicates drawn uniformly with replacement, appended. The draws
+    come from (`resample_seed`, key) — a hash of the points when there is no key — so evaluation
+    is deterministic; `draw = d` (training) is the d-th other draw.
+    """
+    sample = canonicalise(sample_of(cloud, name=key or ""))
+    name = content_key(sample.xyz) if key is None else key
+    rng = (
+        keyed_rng(name, cfg.resample_seed)
+        if draw is None
+        else draw_rng(name, cfg.resample_seed, draw)
+    )
+    xyz = sample.xyz.astype(np.float64)
+    xyz -= xyz.mean(axis=0)
+    points = np.concatenate([xyz, sample.rgb.astype(np.float64) * cfg.colour_scale], axis=1)
+    n, target = len(points), cfg.num_points
+    if n > target:
+        keep = np.argsort((xyz**2).sum(axis=1), kind="stable")[:target]
+        points = points[rng.permutation(keep)]
+    elif n < target:
+        points = np.concatenate([points, points[rng.integers(0, n, target - n)]])
+    return np.ascontiguousarray(points[:, : cfg.in_dim], dtype=np.float32)
+
+
+class IndoorDH3DDescriber:
+    """`IndoorDH3D` behind the describer contract: clouds of any size → (B, output_dim)."""
+
+    reads = "clouds"
+
+    def __init__(
+        self,
+        net: IndoorDH3D,
+        name: str = DH3D_NAME,
+        provenance: str = "untrained (random initialisation)",
+        settings: dict[str, Any] | None = None,
+        batch_size: int = 4,
+    ) -> None:
+        self.net, self.name, self.provenance = net, name, provenance
+        self.settings, self.batch_size = dict(settings or {}), batch_size
+
+    @property
+    def dim(self) -> int:
+        return self.net.dim
+
+    @torch.no_grad()
+    def describe(self, clouds: Sequence[Cloud], keys: Sequence[str] | None = None) -> np.ndarray:
+        """(B, dim) float32 unit rows; eval mode (BatchNorm's running statistics), so a
+        descriptor depends on neither its batch-mates nor its clouds' point order."""
+        keys = [None] * len(clouds) if keys is None else list(keys)
+        if len(keys) != len(clouds):
+            raise ValueError(f"{len(clouds)} clouds but {len(keys)} keys")
+        was_training = self.net.training
+        self.net.eval()
+        device = next(self.net.parameters()).device
+        out = []
+        try:
+            for start in range(0, len(clouds), self.batch_size):
+                part = zip(clouds[start : start + self.batch_size],
+                           keys[start : start + self.batch_size], strict=True)  # fmt: skip
+                batch = np.stack([dh3d_points(c, k, self.net.cfg) for c, k in part])
+                out.append(self.net(torch.from_numpy(batch).to(device)).float().cpu().numpy())
+        finally:
+            self.net.train(was_training)
+        if not out:
+            return np.zeros((0, self.dim), np.float32)
+        return np.ascontiguousarray(np.concatenate(out), dtype=np.float32)
+
+    def config(self) -> dict[str, Any]:
+        cfg = self.net.cfg
+        settings = {"points": cfg.num_points, "input": "xyz+rgb/255" if cfg.use_colour else "xyz",
+                    "k": cfg.neighbours, "fps": cfg.global_points, "clusters": cfg.num_clusters,
+                    "dim": cfg.output_dim, **self.settings}  # fmt: skip
+        return {"method": self.name, "network_config": config_dict(cfg),
+                "provenance": self.provenance, "settings": settings}  # fmt: skip
+
+
+def dh3d_checkpoint_fields(
+    net: IndoorDH3D, provenance: str, settings: dict[str, Any], name: str = DH3D_NAME
+) -> dict[str, Any]:
+    """What a checkpoint needs to rebuild the describer alone (`indoor_dh3d_describer`)."""
+    return {"kind": DH3D_KIND, "method": name, "network_config": config_dict(net.cfg),
+            "model": net.state_dict(), "provenance": provenance, "settings": dict(settings)}  # fmt: skip
+
+
+def indoor_dh3d_describer(
+    state: dict[str, Any], path: str | Path, device: str | torch.device = "cpu"
+) -> IndoorDH3DDescriber:
+    """The describer of a loaded checkpoint `state` (read from `path`), in eval mode on `device`."""
+    if state.get("kind") != DH3D_KIND:
+        raise FormatError(path, "kind", f"an Indoor DH3D checkpoint {DH3D_KIND!r}",
+                          repr(state.get("kind")))  # fmt: skip
+    for key in ("network_config", "model"):
+        if key not in state:
+            raise FormatError(path, key, "an Indoor DH3D checkpoint field", "missing")
+    try:
+        cfg = config_from_dict(IndoorDH3DConfig, state["network_config"], "network_config")
+    except ConfigError as exc:
+        raise FormatError(path, "network_config", "an IndoorDH3DConfig", str(exc)) from exc
+    net = IndoorDH3D(cfg)
+    try:
+        net.load_state_dict(state["model"])
+    except (RuntimeError, TypeError, AttributeError, ValueError) as exc:
+        raise FormatError(path, "model", "weights matching network_config", str(exc)[:300]) from exc
+    settings = state.get("settings", {})
+    if not isinstance(settings, dict):
+        raise FormatError(path, "settings", "a flat dict of settings", type(settings).__name__)
+    return IndoorDH3DDescriber(net.to(device).eval(), str(state.get("method", DH3D_NAME)),
+                               str(state.get("provenance", "not recorded")), settings)  # fmt: skip

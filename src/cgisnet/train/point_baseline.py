@@ -1,0 +1,307 @@
+"""One training task for the point-cloud baselines (PointNetVLAD, Indoor DH3D, …) on THE loop.
+
+A method plugs in as a `PointMethod`: how to build its network ((B, N, C) float tensor of
+fixed-size clouds → (B, D) descriptors), how to turn a stored cloud into its (N, C) input, and
+how to wrap the network as a describer and as checkpoint fields. Its config (a frozen dataclass)
+has four sections: `name`, `model` (the method's own), `training` (`PointTrainingConfig`, here)
+and `loop` (`LoopConfig`).
+
+Per step, `training.queries_per_step` tuples from `data.tuples.TupleSampler` (query, P positives,
+N negatives, the other negative) are stacked member by member — every member its own input, as
+[PNV] feeds its batch, so BatchNorm sees all T·(P+N+2) clouds — through the network in training
+mode, and the lazy quadruplet loss on squared L2 (`losses.quadruplet_squared`) is averaged over
+the queries. Inputs are the evaluation input of each keyframe (its deterministic point subset)
+or, with `train_variation`, a fresh draw per load, a pure function of (tuple seed, epoch, step).
+Validation: Recall@1/2/3 on the val split by `cgisnet evaluate`'s protocol, every epoch and
+before training (epoch 0). Not distributed (one process; a GPU is the way to go faster).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.data import DataLoader, Dataset
+from tqdm import tqdm
+
+from cgisnet.data.tuples import TupleConfig
+from cgisnet.io.cloud import read_cloud_ply
+from cgisnet.io.errors import ConfigError
+from cgisnet.losses.quadruplet_squared import POSITIVE_CHOICES, lazy_quadruplet_squared_loss
+from cgisnet.retrieval.describe import describe_keyframes
+from cgisnet.retrieval.evaluate import evaluate_descriptors
+from cgisnet.train.loop import run_training
+from cgisnet.train.place import VAL_PROTOCOL
+from cgisnet.train.place_data import open_place_data, step_draws
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class QuadrupletConfig:
+    """[PNV]'s lazy quadruplet loss on squared L2 (BASELINES.md §3.3)."""
+
+    margin: float = 0.5
+    """m₁ of the query–negative hinge."""
+    second_margin: float = 0.2
+    """m₂ of the other-negative hinge."""
+    positive: str = "hardest"
+    """Positive in both hinges: "hardest" (farthest, [PNV]'s default) or "best" (closest: the
+    original TF PointNetVLAD, DH3D)."""
+
+    def __post_init__(self) -> None:
+        if self.margin < 0 or self.second_margin < 0:
+            raise ValueError(f"margins must be >= 0, got {self.margin}, {self.second_margin}")
+        if self.positive not in POSITIVE_CHOICES:
+            raise ValueError(f"positive must be one of {POSITIVE_CHOICES}, got {self.positive!r}")
+
+
+@dataclass(frozen=True)
+class PointAdamConfig:
+    """Adam, as [PNV] (no weight decay, constant rate)."""
+
+    lr: float = 1e-5
+    """Learning rate ([PNV]'s effective 1e-5, §3.3 DERIVED)."""
+    weight_decay: float = 0.0
+    """Coupled L2 weight decay (torch.optim.Adam)."""
+    lr_decay: float = 1.0
+    """Learning rate × this after every epoch (1 = constant)."""
+
+    def __post_init__(self) -> None:
+        if not self.lr > 0 or not self.weight_decay >= 0 or not 0 < self.lr_decay <= 1:
+            raise ValueError(f"need lr > 0, weight_decay >= 0, lr_decay in (0, 1]; got {self}")
+
+
+@dataclass(frozen=True)
+class PointTrainingConfig:
+    """How a point baseline is trained (method-independent)."""
+
+    tuples: TupleConfig = field(default_factory=lambda: TupleConfig(num_negatives=18))
+    """Positives, negatives (the paper's 2 + 18 + 1; CGiS's sampler 2 + 6 + 1), n* rule, seed."""
+    loss: QuadrupletConfig = field(default_factory=QuadrupletConfig)
+    optimiser: PointAdamConfig = field(default_factory=PointAdamConfig)
+    queries_per_step: int = 2
+    """Tuples per optimiser step ([PNV] BATCH_NUM_QUERIES = 2); the loss is their mean."""
+    max_tuples_per_epoch: int | None = None
+    """Cap on the tuples of an epoch (None: every anchor once)."""
+    train_variation: bool = False
+    """Each training load draws a fresh point subset (False: the fixed evaluation subset, as the
+    authors' fixed 4,096-point files)."""
+    val_split: str = "val"
+    """Split whose Recall@1 picks the best checkpoint."""
+    batch_clouds: int = 8
+    """Clouds per forward pass when validating."""
+
+    def __post_init__(self) -> None:
+        if self.queries_per_step < 1 or self.batch_clouds < 1:
+            raise ValueError("queries_per_step and batch_clouds must be >= 1")
+        if self.max_tuples_per_epoch is not None and self.max_tuples_per_epoch < 1:
+            raise ValueError(f"max_tuples_per_epoch must be >= 1 or null, got "
+                             f"{self.max_tuples_per_epoch}")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class PointMethod:
+    """What the task needs of one point baseline (`model_cfg` is the config's `model` section)."""
+
+    key: str
+    """Command-line name, e.g. "pointnetvlad"."""
+    config_cls: type
+    """Its config dataclass: fields name, model, training (PointTrainingConfig), loop."""
+    presets: Mapping[str, Any]
+    """Named configs of `config_cls`."""
+    default_preset: str
+    build_network: Callable[[Any, int], nn.Module]
+    """(model_cfg, seed) → network: (B, N, C) float32 → (B, D), not necessarily normalised."""
+    prepare: Callable[..., np.ndarray]
+    """(model_cfg, cloud, key, draw) → (N, C) float32 input; draw None = the evaluation input."""
+    describer: Callable[..., Any]
+    """(net, model_cfg, name, provenance, settings) → a describer (unit rows, eval mode)."""
+    checkpoint_fields: Callable[..., dict[str, Any]]
+    """(net, model_cfg, name, provenance, settings) → the fields its loader reads back; they
+    must hold the weights as "model" (`net.state_dict()`: the task resumes from it) and must not
+    use the loop's own names (config, epoch, optimizer, scheduler, rng, best, metrics)."""
+
+
+def train_point_baseline(
+    method: PointMethod, dataset_dir: str | Path, out_dir: str | Path, cfg: Any,
+    device: str = "auto", resume: bool = True, progress: bool = True,
+) -> dict[str, Any]:  # fmt: skip
+    """Train `method` into `out_dir`; returns (and writes to `summary.json`) the run's summary."""
+    task = PointBaselineTask(method, Path(dataset_dir), cfg, progress)
+    return run_training(task, cfg, cfg.loop, out_dir, device, resume, progress)
+
+
+def tuple_losses(
+    net: nn.Module, batch: torch.Tensor, num_tuples: int, train: PointTrainingConfig
+) -> torch.Tensor:
+    """(T,) losses of T tuples whose members are stacked in `batch` (T·M, N, C), tuple by tuple
+    in the order [query, positives…, negatives…, other negative]."""
+    p, n = train.tuples.num_positives, train.tuples.num_negatives
+    desc = net(batch).reshape(num_tuples, 1 + p + n + 1, -1)
+    return lazy_quadruplet_squared_loss(
+        desc[:, 0], desc[:, 1 : 1 + p], desc[:, 1 + p : 1 + p + n], desc[:, -1],
+        train.loss.margin, train.loss.second_margin, train.loss.positive,
+    )  # fmt: skip
+
+
+class _StepInputs(Dataset):
+    """The stacked (M, N, C) input of each step's (key, draw) members (in DataLoader workers)."""
+
+    def __init__(self, steps, paths, prepare, model_cfg) -> None:
+        self.steps, self.paths, self.prepare, self.model_cfg = steps, paths, prepare, model_cfg
+
+    def __len__(self) -> int:
+        return len(self.steps)
+
+    def __getitem__(self, i: int) -> torch.Tensor:
+        return torch.from_numpy(np.stack([
+            self.prepare(self.model_cfg, read_cloud_ply(self.paths[k]), k, d)
+            for k, d in self.steps[i]
+        ]))  # fmt: skip
+
+
+class PointBaselineTask:
+    """A point baseline as a `train.loop.Task`."""
+
+    best_metric = "val_recall_at_1"
+    curve_keys = ("loss", "val_recall_at_1", "active_fraction", "lr")
+    validate_untrained = True
+    resumable = ("training.batch_clouds",)
+
+    def __init__(self, method: PointMethod, dataset: Path, cfg: Any, progress: bool) -> None:
+        self.method, self.dataset, self.cfg, self.progress = method, dataset, cfg, progress
+        self.name = cfg.name
+        self.trained_epochs = 0
+
+    def setup(self, device, dist, resumed: dict | None) -> None:
+        if dist.enabled:
+            raise ConfigError(f"{self.name}: train-point runs in one process (no torchrun)")
+        cfg, train = self.cfg, self.cfg.training
+        self.device = device
+        self.data = open_place_data(self.dataset, train)  # reads .tuples and .val_split only
+        self.net = self.method.build_network(cfg.model, cfg.loop.seed).to(device)
+        opt = train.optimiser
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=opt.lr,
+                                          weight_decay=opt.weight_decay)  # fmt: skip
+        self.scheduler = torch.optim.lr_scheduler.ExponentialLR(self.optimizer, opt.lr_decay)
+
+    def can_validate(self) -> bool:
+        return bool(self.data.val_keyframes)
+
+    def epoch_steps(self, epoch: int) -> tuple[list, list[list[tuple[str, int | None]]]]:
+        """The tuples of each step of `epoch`, and per step its members' (key, draw) in stacking
+        order (draw None: the evaluation input); a pure function of (tuple seed, epoch)."""
+        train, sampler = self.cfg.training, self.data.sampler
+        tuples = sampler.epoch_tuples(epoch, train.max_tuples_per_epoch)
+        per = train.queries_per_step
+        groups = [tuples[i : i + per] for i in range(0, len(tuples), per)]
+        inputs = []
+        for step, group in enumerate(groups):
+            keys = [sampler.keys[m] for t in group for m in t.members()]
+            draws = (step_draws(keys, train.tuples.seed, epoch, step, None)
+                     if train.train_variation else [None] * len(keys))  # fmt: skip
+            inputs.append(list(zip(keys, draws, strict=True)))
+        return groups, inputs
+
+    def step_batches(self, inputs: list[list[tuple[str, int | None]]]) -> DataLoader:
+        """Per step, the stacked (M, N, C) input of its members (prepared in DataLoader workers)."""
+        dataset = _StepInputs(inputs, self.data.paths, self.method.prepare, self.cfg.model)
+        return DataLoader(dataset, batch_size=None, shuffle=False,
+                          num_workers=self.cfg.loop.num_workers)  # fmt: skip
+
+    def train_epoch(self, epoch: int) -> dict[str, Any]:
+        groups, inputs = self.epoch_steps(epoch)
+        self.net.train()
+        losses, active, clouds, start = [], 0, 0, time.perf_counter()
+        bar = tqdm(zip(groups, self.step_batches(inputs), strict=True), total=len(groups),
+                   desc=f"epoch {epoch}", unit="step", disable=not self.progress,
+                   leave=False)  # fmt: skip
+        for group, batch in bar:
+            per_tuple = tuple_losses(self.net, batch.to(self.device), len(group), self.cfg.training)
+            loss = per_tuple.mean()
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            losses += per_tuple.detach().cpu().tolist()
+            active += int((per_tuple.detach() > 0).sum())
+            clouds += len(batch)
+            bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
+        seconds = time.perf_counter() - start
+        self.trained_epochs = epoch
+        count = max(len(losses), 1)
+        return {"loss": float(np.sum(losses)) / count, "active_fraction": active / count,
+                "tuples": len(losses), "steps": len(groups), "train_seconds": seconds,
+                "train_clouds_per_s": clouds / max(seconds, 1e-9)}  # fmt: skip
+
+    def provenance(self) -> str:
+        cfg, train = self.cfg, self.cfg.training
+        init = f"from random init (seed {cfg.loop.seed})"
+        if self.trained_epochs == 0:
+            return f"untrained: {init}"
+        t = train.tuples
+        per_epoch = len(self.data.sampler)
+        if train.max_tuples_per_epoch is not None:
+            per_epoch = min(per_epoch, train.max_tuples_per_epoch)
+        return (
+            f"trained by `cgisnet train-point --method {self.method.key}` on "
+            f"{self.data.manifest.dataset_id} (split train) for {self.trained_epochs} epoch(s) "
+            f"× {per_epoch} tuples ({t.num_positives}+{t.num_negatives}+1, "
+            f"{train.queries_per_step} per step), Adam lr {train.optimiser.lr:g}, {init}"
+        )
+
+    def settings(self) -> dict[str, Any]:
+        train = self.cfg.training
+        t, loss = train.tuples, train.loss
+        return {"tuples": f"{t.num_positives}+{t.num_negatives}+1",
+                "queries_per_step": train.queries_per_step, "positive": loss.positive,
+                "margins": f"{loss.margin:g}/{loss.second_margin:g}",
+                "lr": train.optimiser.lr, "epochs": self.trained_epochs,
+                "train_variation": train.train_variation}  # fmt: skip
+
+    def describer(self):
+        return self.method.describer(self.net, self.cfg.model, self.name, self.provenance(),
+                                     self.settings())  # fmt: skip
+
+    def validate(self, epoch: int) -> dict[str, Any]:
+        """Recall@1/2/3 on the val split."""
+        if not self.data.val_keyframes:
+            return {}
+        start, data, train = time.perf_counter(), self.data, self.cfg.training
+        x, _ = describe_keyframes(self.describer(), data.manifest, data.val_keyframes,
+                                  train.batch_clouds, False)  # fmt: skip
+        results = evaluate_descriptors(
+            x, data.val_keyframes, data.val_truth, method=self.name,
+            dataset={"root": data.manifest.root.as_posix(), "split": train.val_split},
+            cfg=VAL_PROTOCOL,
+        )  # fmt: skip
+        out = {f"val_recall_at_{k}": float(v) for k, v in results["recall_at_k"].items()}
+        out["val_s"] = time.perf_counter() - start
+        return out
+
+    def checkpoint_fields(self) -> dict[str, Any]:
+        return self.method.checkpoint_fields(self.net, self.cfg.model, self.name,
+                                             self.provenance(), self.settings())  # fmt: skip
+
+    def load_checkpoint_fields(self, state: dict[str, Any]) -> None:
+        self.net.load_state_dict(state["model"])
+        self.trained_epochs = int(state["epoch"])
+
+    def check_resumable(self, state: dict[str, Any], path: Path) -> None:
+        """Nothing beyond the config comparison: the checkpoint holds the whole network."""
+
+    def run_info(self) -> dict[str, Any]:
+        return {"stage": "point", "point_method": self.method.key,
+                "dataset": str(self.dataset.resolve()),
+                "dataset_id": self.data.manifest.dataset_id}  # fmt: skip
+
+    def summary(self) -> dict[str, Any]:
+        return {"skipped_anchors": self.data.sampler.skipped, "anchors": len(self.data.sampler),
+                "provenance": self.provenance()}  # fmt: skip

@@ -1,0 +1,105 @@
+"""PointNetVLAD's training config and presets (data), and its `PointMethod` for `train-point`.
+
+| preset | what it is |
+|---|---|
+| `paper` | [PNV] as CGiS ran it (BASELINES.md §3.2–3.3): 4,096 points, un-meaned camera frame (the authors' loader did not normalise), 2 queries × (2 pos + 18 neg + 1 other) per step, hardest positive, margins 0.5/0.2, Adam lr 1e-5 (the effective rate, §3.3 DERIVED), 20 epochs. Needs a GPU. |
+| `cgis_tuples` | `paper` with the CGiS sampler's 2 + 6 + 1 tuples. |
+| `oxford_norm` | `paper` with the Oxford-style input (zero-mean, scaled into [−1, 1]). |
+| `demo` | a CPU-size run on the synthetic world: 1,024 points, 2 + 6 + 1, lr 1e-4, 64 tuples × 3 epochs. |
+| `tiny` | tests: 256 points, a narrow net (64-d features, 8 clusters, 32-d output), 2 + 4 + 1, lr 1e-3, 4 tuples × 3 epochs. |
+
+Not in any preset (stated in docs): [PNV]'s hard-negative mining from cached latent vectors after
+the first epochs (the negatives here are the sampler's random ones).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from cgisnet.data.tuples import TupleConfig
+from cgisnet.models.pointnetvlad import (
+    PointNetVLADConfig,
+    PointNetVLADDescriber,
+    build_pointnetvlad,
+    pointnetvlad_checkpoint_fields,
+    prepare_points,
+)
+from cgisnet.train.loop import LoopConfig
+from cgisnet.train.point_baseline import PointAdamConfig, PointMethod, PointTrainingConfig
+
+
+@dataclass(frozen=True)
+class PointNetVLADTrainConfig:
+    """Everything a PointNetVLAD training run depends on."""
+
+    name: str = "PointNetVLAD"
+    """Method name recorded in checkpoints and results."""
+    model: PointNetVLADConfig = field(default_factory=PointNetVLADConfig)
+    """The network and its input (points, normalisation, widths)."""
+    training: PointTrainingConfig = field(default_factory=PointTrainingConfig)
+    """Tuples, loss, optimiser, steps, validation."""
+    loop: LoopConfig = field(default_factory=lambda: LoopConfig(epochs=20))
+    """Epochs ([PNV] MAX_EPOCH = 20), validation, CPU use; `loop.seed` seeds the weights."""
+
+
+_PAPER = PointNetVLADTrainConfig(
+    name="PointNetVLAD (paper)",
+    model=PointNetVLADConfig(normalise="camera"),
+    training=PointTrainingConfig(
+        tuples=TupleConfig(num_positives=2, num_negatives=18),
+        optimiser=PointAdamConfig(lr=1e-5),
+        queries_per_step=2,
+    ),
+)
+_CGIS_TUPLES = replace(
+    _PAPER,
+    name="PointNetVLAD (CGiS tuples)",
+    training=replace(_PAPER.training, tuples=TupleConfig(num_positives=2, num_negatives=6)),
+)
+_DEMO = replace(
+    _CGIS_TUPLES,
+    name="PointNetVLAD (demo)",
+    model=replace(_PAPER.model, num_points=1024),
+    training=replace(_CGIS_TUPLES.training, optimiser=PointAdamConfig(lr=1e-4),
+                     max_tuples_per_epoch=64),
+    loop=LoopConfig(epochs=3),
+)  # fmt: skip
+_TINY = replace(
+    _DEMO,
+    name="PointNetVLAD (tiny)",
+    model=replace(_PAPER.model, num_points=256, feature_dim=64, cluster_size=8, output_dim=32),
+    training=replace(_DEMO.training, tuples=TupleConfig(num_positives=2, num_negatives=4),
+                     optimiser=PointAdamConfig(lr=1e-3), max_tuples_per_epoch=4),
+    loop=LoopConfig(epochs=3),
+)  # fmt: skip
+
+PRESETS: dict[str, PointNetVLADTrainConfig] = {
+    "paper": _PAPER,
+    "cgis_tuples": _CGIS_TUPLES,
+    "oxford_norm": replace(_PAPER, name="PointNetVLAD (Oxford normalisation)",
+                           model=replace(_PAPER.model, normalise="oxford")),
+    "demo": _DEMO,
+    "tiny": _TINY,
+}  # fmt: skip
+"""Named PointNetVLAD configurations."""
+
+
+def _describer(net, model_cfg, name, provenance, settings) -> PointNetVLADDescriber:
+    return PointNetVLADDescriber(net, name, provenance, settings)
+
+
+def _checkpoint_fields(net, model_cfg, name, provenance, settings) -> dict:
+    return pointnetvlad_checkpoint_fields(net, name, provenance, settings)
+
+
+POINTNETVLAD_METHOD = PointMethod(
+    key="pointnetvlad",
+    config_cls=PointNetVLADTrainConfig,
+    presets=PRESETS,
+    default_preset="paper",
+    build_network=build_pointnetvlad,
+    prepare=prepare_points,
+    describer=_describer,
+    checkpoint_fields=_checkpoint_fields,
+)
+"""PointNetVLAD as `train-point --method pointnetvlad` runs it."""

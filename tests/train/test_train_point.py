@@ -1,0 +1,156 @@
+"""`train-point` on the tiny synthetic world: PointNetVLAD's smoke run, presets and the command."""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from cgisnet.io.errors import ConfigError
+from cgisnet.io.manifest import Manifest
+from cgisnet.models.checkpoint import load_checkpoint
+from cgisnet.models.pointnetvlad import POINTNETVLAD_KIND, pointnetvlad_describer
+from cgisnet.retrieval.describe import describe_keyframes
+from cgisnet.scannetpr import BuildConfig, run_build
+from cgisnet.train import cli_point
+from cgisnet.train.point_baseline import PointBaselineTask, train_point_baseline, tuple_losses
+from cgisnet.train.presets_point import POINTNETVLAD_METHOD, PRESETS
+from cgisnet.train.runtime import Distributed
+
+# `tiny_build` has one scene per split, and the sampler needs 3 scenes in the training split
+# (negatives from other scenes + the other negative): rescans of two scenes go to val instead,
+# as in test_train_place.py.
+SPLIT_OF = {
+    "scene0000_00": "train",
+    "scene0001_00": "train",
+    "scene0000_01": "val",
+    "scene0001_01": "val",
+}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def build(tiny_world, tmp_path_factory):
+    out = tmp_path_factory.mktemp("point_build")
+    run_build(tiny_world, out, BuildConfig(frame_step=10), split_of=SPLIT_OF, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny_run(build, tmp_path_factory):
+    out = tmp_path_factory.mktemp("pnv_run")
+    summary = train_point_baseline(POINTNETVLAD_METHOD, build, out, PRESETS["tiny"], "cpu",
+                                   progress=False)  # fmt: skip
+    return out, summary
+
+
+def mean_loss(task: PointBaselineTask, net: torch.nn.Module, epochs: range) -> float:
+    """The training loss of `net` (in training mode, as a step sees it) on the tuples of the
+    given epochs, without changing `net`."""
+    net = copy.deepcopy(net).train()
+    losses = []
+    with torch.no_grad():
+        for epoch in epochs:
+            groups, inputs = task.epoch_steps(epoch)
+            for group, batch in zip(groups, task.step_batches(inputs), strict=True):
+                losses.append(tuple_losses(net, batch, len(group), task.cfg.training))
+    return float(torch.cat(losses).mean())
+
+
+def test_smoke_training_loss_goes_down_and_checkpoint_describes(build, tiny_run):
+    out, summary = tiny_run
+    records = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    losses = [r["loss"] for r in records if "loss" in r]
+    assert len(losses) == PRESETS["tiny"].loop.epochs and np.isfinite(losses).all()
+    # The loss on the tuples it trained on, untrained net vs trained net: each epoch's record
+    # sees other tuples (and a net that changes during the epoch), too noisy a signal here.
+    task = PointBaselineTask(POINTNETVLAD_METHOD, build, PRESETS["tiny"], progress=False)
+    task.setup(torch.device("cpu"), Distributed(), None)  # the run's initial weights
+    trained = pointnetvlad_describer(load_checkpoint(out / "last.pt"), out / "last.pt").net
+    epochs = range(1, PRESETS["tiny"].loop.epochs + 1)
+    before, after = mean_loss(task, task.net, epochs), mean_loss(task, trained, epochs)
+    assert after < 0.9 * before, (before, after)
+    assert records[0]["epoch"] == 0 and "val_recall_at_1" in records[0]  # the untrained net
+    assert summary["best_epoch"] is not None and summary["anchors"] > 0
+    state = load_checkpoint(out / "last.pt")
+    assert state["kind"] == POINTNETVLAD_KIND and state["epoch"] == PRESETS["tiny"].loop.epochs
+    describer = pointnetvlad_describer(state, out / "last.pt")
+    cfg = describer.config()
+    assert "3 epoch(s)" in cfg["provenance"] and "random init" in cfg["provenance"]
+    assert cfg["settings"]["tuples"] == "2+4+1" and cfg["settings"]["num_points"] == 256
+    manifest = Manifest.read(build)
+    val = manifest.split_keyframes("val")
+    x, _ = describe_keyframes(describer, manifest, val, 4, False)
+    y, _ = describe_keyframes(describer, manifest, val[::-1], 3, False)
+    np.testing.assert_allclose(x, y[::-1], atol=1e-5)  # batch / order independent
+    np.testing.assert_allclose(np.linalg.norm(x, axis=1), 1, atol=1e-5)
+    # The weights moved: the trained net describes differently from the untrained one.
+    untrained = POINTNETVLAD_METHOD.build_network(PRESETS["tiny"].model, 0)
+    assert any(
+        not torch.equal(a, b)
+        for a, b in zip(untrained.state_dict().values(), describer.net.state_dict().values(),
+                        strict=True)
+    )  # fmt: skip
+
+
+def test_presets_state_the_paper_settings():
+    paper = PRESETS["paper"]
+    t = paper.training
+    assert (t.tuples.num_positives, t.tuples.num_negatives, t.queries_per_step) == (2, 18, 2)
+    assert t.optimiser.lr == 1e-5 and t.optimiser.lr_decay == 1.0 and paper.loop.epochs == 20
+    assert t.loss.positive == "hardest" and (t.loss.margin, t.loss.second_margin) == (0.5, 0.2)
+    m = paper.model
+    assert (m.num_points, m.feature_dim, m.cluster_size, m.output_dim) == (4096, 1024, 64, 256)
+    assert m.feature_transform and m.gating and m.add_batch_norm and not m.use_colour
+    assert PRESETS["cgis_tuples"].training.tuples.num_negatives == 6
+    assert PRESETS["oxford_norm"].model.normalise == "oxford"
+
+
+def parse(*words: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    cli_point.add_arguments(parser)
+    return parser.parse_args(list(words))
+
+
+def test_cli_resolves_presets_and_sets(capsys):
+    args = parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o", "--preset", "demo",
+                 "--set", "training.tuples.num_negatives=5", "--set", "model.normalise=oxford")  # fmt: skip
+    method, cfg = cli_point.resolve(args)
+    assert method is POINTNETVLAD_METHOD and cfg.model.num_points == 1024
+    assert cfg.training.tuples.num_negatives == 5 and cfg.model.normalise == "oxford"
+    _, default = cli_point.resolve(
+        parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o")
+    )
+    assert default == PRESETS["paper"]
+    with pytest.raises(ConfigError, match="presets"):
+        cli_point.resolve(parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o",
+                                "--preset", "nope"))  # fmt: skip
+    with pytest.raises(ConfigError, match="normalise"):
+        cli_point.resolve(parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o",
+                                "--set", "model.normalise=unit"))  # fmt: skip
+    with pytest.raises(SystemExit):
+        cli_point.resolve(parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o",
+                                "--help-config"))  # fmt: skip
+    assert "training.queries_per_step" in capsys.readouterr().out
+
+
+def test_cli_run_writes_a_checkpoint_of_the_untrained_net(build, tmp_path):
+    out = tmp_path / "run"
+    args = parse("--method", "pointnetvlad", "--dataset", str(build), "--out", str(out),
+                 "--preset", "tiny", "--set", "loop.epochs=0", "--quiet", "--device", "cpu")  # fmt: skip
+    assert cli_point.run(args) == 0
+    state = load_checkpoint(out / "best.pt")
+    describer = pointnetvlad_describer(state, out / "best.pt")
+    assert describer.config()["provenance"].startswith("untrained")
+    assert json.loads((out / "summary.json").read_text())["untrained_val_recall_at_1"] is not None
