@@ -1,0 +1,281 @@
+"""`cgisnet train-netvlad`: the NetVLAD image baseline ([NV], BASELINES.md §2) as a task of the
+one training loop (`train.loop.run_training`).
+
+On a CPU the VGG16 trunk is frozen and run once per keyframe image (`train.image_features`); an
+epoch trains NetVLAD (and the optional reduction) on the cached conv5_3 maps. With
+`model.trunk_trainable_from` (e.g. "conv5_1", [NV]'s fine-tuning, for a GPU) the frozen prefix's
+maps are cached and the rest of the trunk trains too. Tuples come from the build's
+`tuples/train.json` (`data.tuples.TupleSampler`); the loss is the lazy quadruplet
+(`losses.place`) or [NV]'s triplet margin loss (`netvlad_triplet_loss`). NetVLAD starts from
+[NV]'s cluster initialisation. Recall@1 on the val split (the evaluation of `cgisnet evaluate`,
+from the cached val maps) picks `best.pt`; epoch 0 is the initialised, untrained head. Tuples are
+seeded per (epoch, step), so a resumed run ends with the same checkpoint as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from cgisnet.data.tuples import PlaceTuple
+from cgisnet.io.config import config_to_dict
+from cgisnet.io.errors import ConfigError, InputError
+from cgisnet.losses.place import lazy_quadruplet_loss
+from cgisnet.models.image_netvlad import ImageNetVLADNet, image_netvlad_checkpoint_fields
+from cgisnet.retrieval.describe import describe_keyframes
+from cgisnet.retrieval.evaluate import ProtocolConfig, evaluate_descriptors
+from cgisnet.train.image_features import (
+    TRAIN_SPLIT,
+    CachedNetVLAD,
+    build_map_cache,
+    open_image_data,
+    weights_digest,
+)
+from cgisnet.train.loop import run_training
+from cgisnet.train.presets_netvlad import NetVLADTrainConfig
+
+log = logging.getLogger(__name__)
+
+VAL_PROTOCOL = ProtocolConfig(ks=(1, 2, 3), store_k=3)
+"""Validation: the evaluation of `cgisnet evaluate`, reporting the paper's Recall@1/2/3."""
+
+
+def train_image_netvlad(dataset_dir: str | Path, out_dir: str | Path, cfg: NetVLADTrainConfig,
+                        device: str = "auto", resume: bool = True,
+                        progress: bool = True) -> dict[str, Any]:  # fmt: skip
+    """Train into `out_dir`; returns (and writes to `summary.json`) the run's summary."""
+    task = ImageNetVLADTask(Path(dataset_dir), Path(out_dir), cfg, progress)
+    return run_training(task, cfg, cfg.loop, out_dir, device, resume, progress)
+
+
+def netvlad_triplet_loss(anchor: torch.Tensor, positives: torch.Tensor, negatives: torch.Tensor,
+                         margin: float) -> torch.Tensor:  # fmt: skip
+    """[NV]'s loss per tuple, (T,): `TripletMarginLoss(margin, p=2)` of (anchor, best positive,
+    n_j) averaged over the negatives j; the best positive is the one closest to the anchor in
+    descriptor space ([NV] picks it in its feature cache). Shapes (T, D), (T, P, D), (T, M, D)."""
+    with torch.no_grad():
+        best = torch.linalg.vector_norm(positives - anchor[:, None], dim=-1).argmin(dim=1)
+    positive = positives[torch.arange(len(anchor), device=anchor.device), best]
+    t, m, d = negatives.shape
+    losses = F.triplet_margin_loss(
+        anchor[:, None].expand(t, m, d).reshape(-1, d), positive[:, None].expand(t, m, d).reshape(
+            -1, d), negatives.reshape(-1, d), margin=margin, p=2, reduction="none",
+    )  # fmt: skip
+    return losses.reshape(t, m).mean(dim=1)
+
+
+def tuple_members(t: PlaceTuple, kind: str) -> list[int]:
+    """The keyframes the loss reads: [a, positives…, negatives…] (+ n* for the quadruplet)."""
+    return t.members() if kind == "lazy_quadruplet" else t.members()[:-1]
+
+
+def tuple_loss(desc: torch.Tensor, rows: torch.Tensor, cfg: NetVLADTrainConfig) -> torch.Tensor:
+    """(T,) losses of tuples whose members (T, M) index rows of `desc` (`tuple_members` order)."""
+    x = desc[rows]
+    p, n = cfg.tuples.num_positives, cfg.tuples.num_negatives
+    anchor, pos, neg = x[:, 0], x[:, 1 : 1 + p], x[:, 1 + p : 1 + p + n]
+    if cfg.loss.kind == "triplet":
+        return netvlad_triplet_loss(anchor, pos, neg, cfg.loss.margin)
+    return lazy_quadruplet_loss(anchor, pos, neg, x[:, -1], cfg.loss.margin,
+                                cfg.loss.second_margin)  # fmt: skip
+
+
+class ImageNetVLADTask:
+    """The image NetVLAD baseline as a `train.loop.Task`."""
+
+    best_metric = "val_recall_at_1"
+    curve_keys = ("loss", "val_recall_at_1", "active_fraction", "lr")
+    validate_untrained = True
+    resumable = ("cache.dir", "batch_images")
+
+    def __init__(self, dataset: Path, out: Path, cfg: NetVLADTrainConfig, progress: bool) -> None:
+        self.dataset, self.out, self.cfg, self.progress = dataset, out, cfg, progress
+        self.name = cfg.method_name
+        self.cluster_info: dict[str, Any] | None = None
+        self.cache_s = 0.0
+
+    def setup(self, device, dist, resumed: dict | None) -> None:
+        cfg = self.cfg
+        if dist.world_size > 1:
+            raise ConfigError("train-netvlad trains in one process (no torchrun)")
+        self.device = device
+        self.data = open_image_data(self.dataset, cfg)
+        self.net = ImageNetVLADNet(cfg.model, seed=cfg.loop.seed).to(device)
+        self.frozen_sha = weights_digest(self.net.frozen_state())
+        self.optimizer = torch.optim.Adam(self.net.trainable_parameters(), lr=cfg.optimiser.lr,
+                                          weight_decay=cfg.optimiser.weight_decay)  # fmt: skip
+        self.scheduler = torch.optim.lr_scheduler.ExponentialLR(
+            self.optimizer, gamma=cfg.optimiser.lr_decay
+        )
+        start = time.perf_counter()
+        root = Path(cfg.cache.dir) if cfg.cache.dir else self.out / "map_cache"
+        keyframes = list({kf.id: kf for kf in (*self.data.train_keyframes,
+                                               *self.data.val_keyframes)}.values())  # fmt: skip
+        self.cache = build_map_cache(root, self.net, self.data.manifest, keyframes,
+                                     cfg.cache.dtype, cfg.cache.chunk_keyframes, cfg.batch_images,
+                                     self.progress)  # fmt: skip
+        self.cache_s = time.perf_counter() - start
+        log.info("map cache %s: %d keyframes, %.3f MiB each (%s)", self.cache.folder,
+                 len(self.cache), self.cache.disk_bytes() / len(self.cache) / 2**20,
+                 cfg.cache.dtype)  # fmt: skip
+        if resumed is not None:  # the checkpoint holds the initialised (and trained) head
+            self.cluster_info = (resumed.get("training") or {}).get("cluster_init")
+        elif cfg.cluster_init.enabled:
+            self.cluster_info = self._init_clusters()
+
+    @torch.no_grad()
+    def _init_clusters(self) -> dict[str, Any]:
+        """[NV] `--mode=cluster` on the cached maps (through any trained trunk layers)."""
+        import faiss  # the project's vector library; here only for its k-means
+
+        init, seed, net = self.cfg.cluster_init, self.cfg.loop.seed, self.net
+        keys = self.data.sampler.keys
+        rng = np.random.default_rng([seed, 0x5EED])
+        chosen = sorted(rng.choice(len(keys), min(init.images, len(keys)), replace=False))
+        rows = []
+        for start in range(0, len(chosen), self.cfg.batch_images):
+            batch = [keys[i] for i in chosen[start : start + self.cfg.batch_images]]
+            maps = self.cache.maps(batch, self.device)
+            conv5 = net.trunk.forward_range(maps, net.split, len(net.trunk.layers))
+            local = F.normalize(conv5, p=2, dim=1).flatten(2).transpose(1, 2).cpu().numpy()
+            for desc in local:  # (h·w, D): a different random subset of locations per image
+                pick = rng.choice(len(desc), min(init.per_image, len(desc)), replace=False)
+                rows.append(desc[np.sort(pick)])
+        x = np.ascontiguousarray(np.concatenate(rows), dtype=np.float32)
+        k = self.cfg.model.num_clusters
+        if len(x) < k:
+            raise InputError(f"cluster init: {len(x)} local descriptors for {k} clusters "
+                             "(more training images or cluster_init.per_image)")  # fmt: skip
+        kmeans = faiss.Kmeans(x.shape[1], k, niter=init.iterations, seed=seed, verbose=False)
+        kmeans.train(x)
+        alpha = net.head.vlad.init_from_clusters(kmeans.centroids, x)
+        log.info("NetVLAD clusters: k-means of %d descriptors of %d images (alpha %.3g)", len(x),
+                 len(chosen), alpha)  # fmt: skip
+        return {"images": len(chosen), "descriptors": len(x), "alpha": alpha}
+
+    def can_validate(self) -> bool:
+        return bool(self.data.val_keyframes)
+
+    def epoch_steps(self, epoch: int) -> list[list[PlaceTuple]]:
+        """The tuples of each optimiser step of `epoch` (a pure function of the tuple seed)."""
+        tuples = self.data.sampler.epoch_tuples(epoch, self.cfg.max_tuples_per_epoch)
+        per = self.cfg.tuples_per_step
+        return [tuples[i : i + per] for i in range(0, len(tuples), per)]
+
+    def step_losses(self, group: Sequence[PlaceTuple]) -> torch.Tensor:
+        """(T,) losses of one step's tuples (with gradients when the net trains)."""
+        keys_of, kind = self.data.sampler.keys, self.cfg.loss.kind
+        members = [tuple_members(t, kind) for t in group]
+        keys = list(dict.fromkeys(keys_of[i] for m in members for i in m))
+        row = {k: r for r, k in enumerate(keys)}
+        rows = torch.tensor([[row[keys_of[i]] for i in m] for m in members], device=self.device)
+        desc = self.net.from_frozen(self.cache.maps(keys, self.device))
+        return tuple_loss(desc, rows, self.cfg)
+
+    @torch.no_grad()
+    def mean_loss(self, steps: Sequence[Sequence[PlaceTuple]]) -> float:
+        """The mean tuple loss of `steps` without training (e.g. a fixed set, before vs after)."""
+        was = self.net.training
+        self.net.eval()
+        losses = torch.cat([self.step_losses(group) for group in steps])
+        self.net.train(was)
+        return float(losses.mean())
+
+    def train_epoch(self, epoch: int) -> dict[str, Any]:
+        steps = self.epoch_steps(epoch)
+        self.net.train()
+        total, active, count = 0.0, 0, 0
+        bar = tqdm(steps, desc=f"epoch {epoch}", unit="step", disable=not self.progress,
+                   leave=False)  # fmt: skip
+        for group in bar:
+            per_tuple = self.step_losses(group)
+            loss = per_tuple.mean()
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            total += float(per_tuple.detach().sum())
+            active += int((per_tuple.detach() > 0).sum())
+            count += len(group)
+            bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
+        n = max(count, 1)
+        return {"loss": total / n, "active_fraction": active / n, "tuples": count,
+                "steps": len(steps)}  # fmt: skip
+
+    def validate(self, epoch: int) -> dict[str, Any]:
+        """Recall@1/2/3 on the val split, from the cached val maps."""
+        if not self.data.val_keyframes:
+            return {}
+        start = time.perf_counter()
+        describer = CachedNetVLAD(self.net, self.cache, self.name)
+        x, _ = describe_keyframes(describer, self.data.manifest, self.data.val_keyframes,
+                                  4 * self.cfg.batch_images, False)  # fmt: skip
+        results = evaluate_descriptors(
+            x, self.data.val_keyframes, self.data.val_truth, method=self.name,
+            dataset={"root": self.data.manifest.root.as_posix(), "split": self.cfg.val_split},
+            cfg=VAL_PROTOCOL,
+        )  # fmt: skip
+        out = {f"val_recall_at_{k}": float(v) for k, v in results["recall_at_k"].items()}
+        out["val_s"] = time.perf_counter() - start
+        return out
+
+    def training_info(self) -> dict[str, Any]:
+        """How the checkpoint's network was trained (its describer's `config()["training"]`)."""
+        cfg = self.cfg
+        return {
+            "dataset": str(self.dataset.resolve()),
+            "dataset_id": self.data.manifest.dataset_id,
+            "split": TRAIN_SPLIT,
+            "val_split": cfg.val_split,
+            "epochs_planned": cfg.loop.epochs,
+            "loss": config_to_dict(cfg.loss),
+            "tuples": config_to_dict(cfg.tuples),
+            "tuples_per_step": cfg.tuples_per_step,
+            "optimiser": {"kind": "adam", **config_to_dict(cfg.optimiser)},
+            "trunk_weights": cfg.model.trunk_weights,
+            "trunk_trained_from": cfg.model.trunk_trainable_from,
+            "cluster_init": self.cluster_info,
+        }
+
+    def checkpoint_fields(self) -> dict[str, Any]:
+        return image_netvlad_checkpoint_fields(self.net, self.name, self.training_info())
+
+    def load_checkpoint_fields(self, state: dict[str, Any]) -> None:
+        self.net.head.load_state_dict(state["head"])
+        self.net.trunk.load_state_dict(state["trunk"])
+
+    def check_resumable(self, state: dict[str, Any], path: Path) -> None:
+        if state.get("frozen_sha") != self.frozen_sha:
+            raise InputError(f"{path}: made with other frozen trunk weights; use --no-resume")
+
+    def run_info(self) -> dict[str, Any]:
+        return {
+            "stage": "image_netvlad",
+            "dataset": str(self.dataset.resolve()),
+            "dataset_id": self.data.manifest.dataset_id,
+            "frozen_sha": self.frozen_sha,
+        }
+
+    def summary(self) -> dict[str, Any]:
+        cache = self.cache
+        return {
+            "method": self.name,
+            "descriptor_dim": self.net.dim,
+            "anchors": len(self.data.sampler),
+            "skipped_anchors": self.data.sampler.skipped,
+            "cluster_init": self.cluster_info,
+            "cache": {
+                "folder": str(cache.folder),
+                "dtype": cache.dtype,
+                "keyframes": len(cache),
+                "bytes": cache.disk_bytes(),
+                "prepare_s": self.cache_s,
+            },
+        }
