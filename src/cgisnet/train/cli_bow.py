@@ -1,0 +1,85 @@
+"""`cgisnet train-bow`: learn the SIFT + BoW vocabulary on a split's keyframe images.
+
+    cgisnet train-bow --dataset BUILD --out bow.npz                      # train split, default
+    cgisnet train-bow --dataset BUILD --out bow.npz --preset demo --set root_sift=true
+    cgisnet evaluate --dataset BUILD --method bow.npz --out results/     # then use it
+
+Every field of `SiftBowConfig` can be changed with `--set` (`--help-config` lists them). The
+images are those the build kept (`images/<scan>/<frame:06d>.jpg`, the manifest's `image`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+from cgisnet.baselines.sift_bow import (
+    PRESETS,
+    SiftBowConfig,
+    choose_images,
+    learn_vocabulary,
+    save_vocabulary,
+)
+from cgisnet.baselines.vocabulary import opencv
+from cgisnet.io.config import add_config_arguments, config_from_args
+from cgisnet.io.errors import ConfigError, MissingInputError, OutputExistsError
+from cgisnet.io.manifest import Manifest
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--dataset", type=Path, required=True, help="a `cgisnet build` folder")
+    parser.add_argument("--out", type=Path, required=True, help="vocabulary file to write (.npz)")
+    parser.add_argument("--split", default="train", help="split whose images it learns from "
+                        "(default train: the test database is never looked at)")  # fmt: skip
+    parser.add_argument("--max-images", type=int, metavar="N",
+                        help="images drawn from the split (same as --set max_images=N; 0 = all)")  # fmt: skip
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_config_arguments(parser, PRESETS, "default")
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = config_from_args(args, SiftBowConfig, PRESETS)
+    if args.max_images is not None:
+        try:
+            cfg = dataclasses.replace(cfg, max_images=args.max_images)
+        except ValueError as exc:
+            raise ConfigError(f"--max-images: {exc}") from None
+    out: Path = args.out
+    if out.suffix != ".npz":  # `--method` recognises a vocabulary by its suffix
+        raise ConfigError(f"--out {out}: a SIFT + BoW vocabulary file must end in .npz")
+    if (out.exists() or out.is_symlink()) and not args.overwrite:
+        raise OutputExistsError(f"{out}: exists (give --overwrite to replace it)")
+    manifest = Manifest.read(args.dataset)
+    keyframes = manifest.require_split(args.split)
+    chosen = [keyframes[i] for i in choose_images(len(keyframes), cfg)]
+    paths = [manifest.image_path(kf) for kf in chosen]  # every image known before any work
+    missing = [p for p in paths if not p.is_file()]
+    if missing:
+        raise MissingInputError(
+            f"{len(missing)} of the {len(paths)} images listed in {manifest.layout.manifest} "
+            f"are missing, e.g. {missing[0]} (re-run `cgisnet build`, which redoes such scans)"
+        )
+    threads = int(getattr(args, "threads", 1))  # `cgisnet --threads`: OpenCV and faiss too
+    opencv().setNumThreads(threads)
+    import faiss
+
+    faiss.omp_set_num_threads(threads)
+    source = {
+        "dataset": manifest.root.as_posix(),
+        "dataset_id": manifest.dataset_id,
+        "split": args.split,
+        "keyframes_in_split": len(keyframes),
+    }
+    vocabulary = learn_vocabulary(paths, cfg, not args.no_progress, len(paths), source)
+    save_vocabulary(out, vocabulary)
+    p = vocabulary.provenance
+    without = f" ({p['images_without_keypoints']} without keypoints)" if p[
+        "images_without_keypoints"] else ""  # fmt: skip
+    print(
+        f"SIFT + BoW: {p['images']} {args.split} images{without}, {p['descriptors']:,} "
+        f"descriptors ({p['descriptors_kmeans']:,} to k-means), {cfg.vocabulary_size} words in "
+        f"{p['seconds']:.1f} s -> {out}"
+    )
+    return 0
