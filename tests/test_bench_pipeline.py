@@ -36,12 +36,13 @@ def test_pipeline_on_given_scans_writes_results_doc_and_is_idempotent(tmp_path, 
     generate_world(tiny_config(scenes=5), world)  # 3 train scenes: negatives from 2 others
     cfg = PipelineConfig(out=tmp_path / "bench", scans=world, workers=1, device="cpu",
                          stage1_preset="tiny", stage2_preset="tiny",
-                         no_semantics_preset="tiny_no_semantics", splits=("test", "train"),
+                         no_semantics_preset="tiny_no_semantics", sift_bow_preset="tiny",
+                         splits=("test", "train"),
                          results_md=tmp_path / "docs" / "results.md", title="bench")  # fmt: skip
     first = run_pipeline(cfg)
     assert not (cfg.out / "world").exists()  # the given scans were used, nothing generated
     assert set(first["results"]) == {"test", "train"}
-    methods = {"cgisnet", "no_semantics", "histogram", "random"}
+    methods = {"cgisnet", "no_semantics", "sift_bow", "histogram", "random"}
     assert set(first["results"]["train"]) == methods
     doc = cfg.results_md.read_text()
     for heading in ("### test split", "### train split", "## Why top-1 retrievals failed",
@@ -50,9 +51,13 @@ def test_pipeline_on_given_scans_writes_results_doc_and_is_idempotent(tmp_path, 
     assert "CGiS-Net (tiny)" in doc and "rescan of the right room" in doc
     assert (tmp_path / "docs" / "images" / "bench_curves.png").read_bytes()[:4] == b"\x89PNG"
     recalls = {m: read_results(p)["recall_at_k"] for m, p in first["results"]["train"].items()}
+    vocabulary_mtime = (cfg.out / "runs" / "sift_bow" / "vocabulary.npz").stat().st_mtime_ns
+    assert "SIFT + BoW" in (cfg.out / "report" / "report.md").read_text()
     second = run_pipeline(cfg)  # every step finds its output and reuses it
     again = {m: read_results(p)["recall_at_k"] for m, p in second["results"]["train"].items()}
     assert again == recalls
+    vocabulary = cfg.out / "runs" / "sift_bow" / "vocabulary.npz"
+    assert vocabulary.stat().st_mtime_ns == vocabulary_mtime  # kept, not learnt again
     assert second["seconds"]["stage 1 (segmentation)"] < first["seconds"]["stage 1 (segmentation)"]
 
 

@@ -14,8 +14,8 @@ from pathlib import Path
 from cgisnet.pipeline import PipelineConfig, run_pipeline
 
 DEMO = PipelineConfig(out=Path("demo"), title="demo", no_semantics_preset=None)
-"""The demo: 10 scenes × 3 scans, the `demo` presets of both stages, CGiS-Net against the
-histogram and random descriptors (≤ 15 minutes on 2 cores). The w/o-semantics ablation is
+"""The demo: 10 scenes × 3 scans, the `demo` presets of both stages, CGiS-Net against SIFT + BoW
+(the `demo` vocabulary), the histogram and random descriptors (≤ 15 minutes on 2 cores). The w/o-semantics ablation is
 `--no-semantics-preset demo_no_semantics` (+1.5 min); `cgisnet bench` runs it at scale."""
 
 
@@ -35,6 +35,11 @@ def add_pipeline_arguments(parser: argparse.ArgumentParser, d: PipelineConfig) -
         default=d.no_semantics_preset,
         help="stage-2 preset of the w/o-semantics variant ('none' to skip)",
     )
+    parser.add_argument(
+        "--sift-bow-preset",
+        default=d.sift_bow_preset,
+        help="vocabulary preset of the SIFT + BoW baseline ('none' to skip)",
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -44,10 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def pipeline_config(args: argparse.Namespace, base: PipelineConfig) -> PipelineConfig:
     """`base` with the flags' values."""
     names = ("out", "scenes", "scans_per_scene", "seed", "workers", "crop", "device",
-             "stage1_preset", "stage2_preset", "no_semantics_preset")  # fmt: skip
+             "stage1_preset", "stage2_preset", "no_semantics_preset", "sift_bow_preset")  # fmt: skip
     values = {n: getattr(args, n) for n in names}
-    if str(values["no_semantics_preset"]).lower() == "none":
-        values["no_semantics_preset"] = None
+    for optional in ("no_semantics_preset", "sift_bow_preset"):
+        if str(values[optional]).lower() == "none":
+            values[optional] = None
     return replace(base, **values)
 
 

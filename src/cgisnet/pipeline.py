@@ -9,10 +9,12 @@ started again completes the job with the same result:
 2. `build`               ScanNetPR from it (keyframes, crops, tuples, evaluation ground truth)
 3. `train-segmentation`  stage 1 (and a second stage 1 without colour when an ablation needs one)
 4. `train-place`         stage 2: CGiS-Net, "w/o semantics" and any ablation presets
-5. `evaluate`            the paper's protocol on each split in `splits` for every method and two
-                         references that need no learning (a histogram, random descriptors)
-6. `report`              Table I, Recall@K plot, top-1 figure, HTML browser (test split)
-7. results document      with `results_md`: recalls on every split, learning curves, failures
+5. `train-bow`           the SIFT + BoW baseline's vocabulary, learnt on the train split's images
+6. `evaluate`            the paper's protocol on each split in `splits` for every method, the
+                         baselines and two references that need no learning (a histogram,
+                         random descriptors)
+7. `report`              Table I, Recall@K plot, top-1 figure, HTML browser (test split)
+8. results document      with `results_md`: recalls on every split, learning curves, failures
 """
 
 from __future__ import annotations
@@ -55,6 +57,9 @@ class PipelineConfig:
     """Stage-2 preset of CGiS-Net (`cgisnet train-place --preset`)."""
     no_semantics_preset: str | None = "demo_no_semantics"
     """Stage-2 preset of the w/o-semantics variant; None skips it."""
+    sift_bow_preset: str | None = "demo"
+    """Vocabulary preset of the SIFT + BoW baseline (`cgisnet train-bow --preset`), learnt on
+    the train split's keyframe images; None leaves the baseline out."""
     ablations: tuple[str, ...] = ()
     """Further stage-2 presets (e.g. bench_no_colour); one without colour gets a stage 1 trained
     without colour."""
@@ -139,7 +144,8 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     out = cfg.out
     world = cfg.scans if cfg.scans is not None else out / "world"
     build = out / "scannetpr"
-    steps = _Steps(cfg.title, 5 + len(runs) + len(cfg.splits) + bool(cfg.results_md))
+    steps = _Steps(cfg.title, 5 + len(runs) + len(cfg.splits) + bool(cfg.results_md)
+                   + bool(cfg.sift_bow_preset))  # fmt: skip
     start, start_cpu = time.perf_counter(), cpu_seconds()
     with steps("synthetic world" if cfg.scans is None else f"scans from {cfg.scans}"):
         if cfg.scans is None:
@@ -152,6 +158,8 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         report = run_build(world, build, BUILD_PRESETS[cfg.crop], workers=cfg.workers)
         log.info("%s", format_summary(report, build))
     checkpoints = _train(cfg, build, runs, steps)
+    if cfg.sift_bow_preset is not None:
+        checkpoints = {**_vocabulary(cfg, build, steps), **checkpoints}
     results = _evaluate(cfg, build, checkpoints, steps)
     with steps("report"):
         from cgisnet.report.cli import write_report
@@ -194,6 +202,19 @@ def _train(cfg: PipelineConfig, build: Path, runs: dict[str, str], steps: _Steps
     return {**checkpoints, "histogram": "histogram", "random": "random"}
 
 
+def _vocabulary(cfg: PipelineConfig, build: Path, steps: _Steps) -> dict[str, str]:
+    """The SIFT + BoW vocabulary (kept when a previous run learnt it with the same settings)."""
+    from cgisnet.baselines.sift_bow import PRESETS as BOW_PRESETS
+    from cgisnet.train.cli_bow import summary_line, train_vocabulary
+
+    bow = _preset(BOW_PRESETS, cfg.sift_bow_preset, "SIFT + BoW")
+    out = cfg.out / "runs" / "sift_bow" / "vocabulary.npz"
+    with steps("SIFT + BoW vocabulary"):
+        vocabulary, learnt = train_vocabulary(build, out, bow, "train", reuse=True)
+        log.info("%s%s", summary_line(vocabulary, "train", out), "" if learnt else " (kept)")
+    return {"sift_bow": str(out)}
+
+
 def _evaluate(cfg: PipelineConfig, build: Path, methods: dict, steps: _Steps) -> dict:
     from cgisnet.retrieval.describer import is_checkpoint_spec, load_describer
     from cgisnet.retrieval.evaluate import evaluate_split
@@ -227,7 +248,12 @@ def _about(cfg: PipelineConfig, runs: dict[str, str], build: Path) -> list[str]:
         f"- Data: {world}; keyframes per split: {sizes}.",
         f"- Stage 1: preset `{cfg.stage1_preset}`. Stage 2: "
         + ", ".join(f"{m} `{p}`" for m, p in runs.items())
-        + " (`cgisnet train-place --preset`).",
+        + " (`cgisnet train-place --preset`)."
+        + (
+            f" SIFT + BoW: vocabulary preset `{cfg.sift_bow_preset}` (`cgisnet train-bow`)."
+            if cfg.sift_bow_preset
+            else ""
+        ),
         f"- Device: {cfg.device}. Splits evaluated: {', '.join(cfg.splits)}.",
     ]
 
