@@ -141,6 +141,10 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     from cgisnet.synth.world import generate_world
 
     runs = stage2_runs(cfg)
+    if cfg.sift_bow_preset is not None:  # before an hour of training, not after it
+        from cgisnet.baselines.vocabulary import opencv
+
+        opencv()
     out = cfg.out
     world = cfg.scans if cfg.scans is not None else out / "world"
     build = out / "scannetpr"
