@@ -153,6 +153,7 @@ def test_every_baseline_checkpoint_kind_points_at_its_module():
         "cgisnet.models.image_netvlad": "IMAGE_NETVLAD_KIND",
         "cgisnet.models.pointnetvlad": "POINTNETVLAD_KIND",
         "cgisnet.models.dh3d": "DH3D_KIND",
+        "cgisnet.models.minkloc3d": "MINKLOC3D_KIND",
     }
     for kind, (module_name, function) in BASELINE_CHECKPOINTS.items():
         module = importlib.import_module(module_name)

@@ -90,6 +90,7 @@ BASELINE_CHECKPOINTS: dict[str, tuple[str, str]] = {
     IMAGE_NETVLAD_KIND: ("cgisnet.models.image_netvlad", "image_netvlad_describer"),
     "cgisnet.pointnetvlad/1": ("cgisnet.models.pointnetvlad", "pointnetvlad_describer"),
     "cgisnet.indoor_dh3d/1": ("cgisnet.models.dh3d", "indoor_dh3d_describer"),
+    "cgisnet.minkloc3d/1": ("cgisnet.models.minkloc3d", "minkloc3d_describer"),
 }
 """Checkpoint `kind` of each learned baseline → (module, `f(state, path, device)` that makes its
 describer); imported only when such a checkpoint is loaded."""

@@ -20,11 +20,13 @@ from cgisnet.retrieval.cli_evaluate import check_device
 from cgisnet.train.cli_segmentation import add_run_arguments
 from cgisnet.train.point_baseline import PointMethod
 from cgisnet.train.presets_dh3d import INDOOR_DH3D_METHOD
+from cgisnet.train.presets_minkloc3d import MINKLOC3D_METHOD
 from cgisnet.train.presets_point import POINTNETVLAD_METHOD
 
 METHODS: dict[str, PointMethod] = {
     "pointnetvlad": POINTNETVLAD_METHOD,
     "dh3d": INDOOR_DH3D_METHOD,
+    "minkloc3d": MINKLOC3D_METHOD,
 }
 """method name → how `train-point` builds, feeds and saves it."""
 

@@ -10,8 +10,10 @@ Per step, `training.queries_per_step` tuples from `data.tuples.TupleSampler` (qu
 N negatives, the other negative) are stacked member by member — every member its own input, as
 [PNV] feeds its batch, so BatchNorm sees all T·(P+N+2) clouds — through the network in training
 mode, and the lazy quadruplet loss on squared L2 (`losses.quadruplet_squared`) is averaged over
-the queries. Inputs are the evaluation input of each keyframe (its deterministic point subset)
-or, with `train_variation`, a fresh draw per load, a pure function of (tuple seed, epoch, step).
+the queries — or a method's own `step_loss` is taken (MinkLoc3D: a batch-hard triplet over every
+member, masks from the build's ground truth). Inputs are the evaluation input of each keyframe
+(its deterministic point subset) or, with `train_variation`, a fresh draw per load, a pure
+function of (tuple seed, epoch, step).
 Validation: Recall@1/2/3 on the val split by `cgisnet evaluate`'s protocol, every epoch and
 before training (epoch 0). Not distributed (one process; a GPU is the way to go faster).
 """
@@ -128,6 +130,12 @@ class PointMethod:
     """(net, model_cfg, name, provenance, settings) → the fields its loader reads back; they
     must hold the weights as "model" (`net.state_dict()`: the task resumes from it) and must not
     use the loop's own names (config, epoch, optimizer, scheduler, rng, best, metrics)."""
+    step_loss: Callable[..., tuple[torch.Tensor, torch.Tensor]] | None = None
+    """Optional loss of one step: (net, batch, group, sampler, cfg) → (objective, per-item
+    losses ≥ 0), `batch` stacking the members of the tuples `group` as `tuple_losses` does and
+    `sampler` (`data.tuples.TupleSampler`) knowing every keyframe's positives, negatives and
+    scene; the metrics average the per-item losses and count the non-zero ones. None: the lazy
+    quadruplet of each tuple (`tuple_losses`; objective = their mean)."""
 
 
 def train_point_baseline(
@@ -217,28 +225,36 @@ class PointBaselineTask:
         return DataLoader(dataset, batch_size=None, shuffle=False,
                           num_workers=self.cfg.loop.num_workers)  # fmt: skip
 
+    def step_loss(self, group: list, batch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(objective, per-item losses) of one step: the method's `step_loss`, or the lazy
+        quadruplet of each tuple."""
+        if self.method.step_loss is not None:
+            return self.method.step_loss(self.net, batch, group, self.data.sampler, self.cfg)
+        per_tuple = tuple_losses(self.net, batch, len(group), self.cfg.training)
+        return per_tuple.mean(), per_tuple
+
     def train_epoch(self, epoch: int) -> dict[str, Any]:
         groups, inputs = self.epoch_steps(epoch)
         self.net.train()
-        losses, active, clouds, start = [], 0, 0, time.perf_counter()
+        losses, active, clouds, tuples, start = [], 0, 0, 0, time.perf_counter()
         bar = tqdm(zip(groups, self.step_batches(inputs), strict=True), total=len(groups),
                    desc=f"epoch {epoch}", unit="step", disable=not self.progress,
                    leave=False)  # fmt: skip
         for group, batch in bar:
-            per_tuple = tuple_losses(self.net, batch.to(self.device), len(group), self.cfg.training)
-            loss = per_tuple.mean()
+            loss, per_item = self.step_loss(group, batch.to(self.device))
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
-            losses += per_tuple.detach().cpu().tolist()
-            active += int((per_tuple.detach() > 0).sum())
+            losses += per_item.detach().cpu().tolist()
+            active += int((per_item.detach() > 0).sum())
             clouds += len(batch)
+            tuples += len(group)
             bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
         seconds = time.perf_counter() - start
         self.trained_epochs = epoch
         count = max(len(losses), 1)
         return {"loss": float(np.sum(losses)) / count, "active_fraction": active / count,
-                "tuples": len(losses), "steps": len(groups), "train_seconds": seconds,
+                "tuples": tuples, "steps": len(groups), "train_seconds": seconds,
                 "train_clouds_per_s": clouds / max(seconds, 1e-9)}  # fmt: skip
 
     def provenance(self) -> str:
