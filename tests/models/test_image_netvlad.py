@@ -249,6 +249,10 @@ def test_checkpoint_round_trip_gives_identical_descriptors(tmp_path):
     assert (
         config["model_config"]["image_size"] == 32 and config["trunk_source"]["weights"] == "none"
     )
+    # what the report prints under Table I: how it was obtained, and its main settings
+    assert config["provenance"].startswith("trained here on somewhere/train images (7 of ")
+    assert "randomly initialised VGG16" in config["provenance"]
+    assert config["settings"]["loss"] == "triplet" and config["settings"]["dim"] == loaded.dim
 
 
 def test_damaged_checkpoints_are_format_errors(tmp_path):

@@ -256,9 +256,45 @@ class ImageNetVLADDescriber:
             return np.zeros((0, self.dim), np.float32)
         return np.ascontiguousarray(np.concatenate(out), dtype=np.float32)
 
+    def provenance(self) -> str:
+        """One line on how this network was obtained (the report prints it under Table I)."""
+        t, src = self.training, self.net.trunk_source
+        if not t:
+            return "untrained (cluster-initialised or random head): not a trained baseline"
+        trunk = (
+            f"VGG16-HED weights of {src.get('package', '?')} {src.get('version', '')} "
+            f"({src.get('licence', '?')} licence; an edge-detection fine-tune of ImageNet VGG16)"
+            if self.net.cfg.trunk_weights == "hed" else "a randomly initialised VGG16"
+        )  # fmt: skip
+        frozen = ("frozen trunk" if t.get("trunk_trained_from") is None
+                  else f"trunk trained from {t.get('trunk_trained_from')}")  # fmt: skip
+        dataset = Path(str(t.get("dataset", "?"))).name
+        epochs = t.get("epochs_trained")
+        return (
+            f"trained here on {dataset}/{t.get('split', '?')} images "
+            f"({epochs if epochs is not None else '?'} of {t.get('epochs_planned', '?')} epochs, "
+            f"checkpoint picked by {t.get('val_split', 'val')} Recall@1 or the last epoch), "
+            f"{frozen}, from {trunk}"
+        )
+
+    def settings(self) -> dict[str, Any]:
+        """The main settings, as the report lists them."""
+        cfg, t = self.net.cfg, self.training
+        loss = (t.get("loss") or {}).get("kind", "?")
+        return {
+            "image": f"{cfg.image_size}x{cfg.image_size} squashed",
+            "K": cfg.num_clusters,
+            "dim": self.dim,
+            "loss": loss,
+            "lr": (t.get("optimiser") or {}).get("lr", "?"),
+            "tuples_per_step": t.get("tuples_per_step", "?"),
+        }
+
     def config(self) -> dict[str, Any]:
         return {
             "method": self.name,
+            "provenance": self.provenance(),
+            "settings": self.settings(),
             "model_config": config_dict(self.net.cfg),
             "descriptor_dim": self.dim,
             "input": f"RGB squashed to {self.net.cfg.image_size}x{self.net.cfg.image_size} "
