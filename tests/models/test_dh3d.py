@@ -223,6 +223,14 @@ def test_paper_preset_states_the_forks_settings() -> None:
         128, 256, 1024, 64, 256)  # fmt: skip
     assert paper.model.augment == DH3DAugmentConfig(0.01, 0.1, "none")
     assert PRESETS["rotate_3d"].model.augment.rotation == "random_3d"
+    # training loads what the describer reads: the builder's 8,192-point clouds for the paper's
+    for name, want in (("paper", "points8192"), ("rotate_3d", "points8192"), ("tiny", "clouds")):
+        assert INDOOR_DH3D_METHOD.reads(PRESETS[name].model) == want
+    assert PRESETS["rotate_3d"].model.network == net
+    paper_net = build_indoor_dh3d(replace(TINY, reads="points8192"))
+    assert IndoorDH3DDescriber(paper_net).reads == "points8192"
+    with pytest.raises(ValueError, match="reads"):
+        IndoorDH3DConfig(reads="points4096")
     for name, preset in PRESETS.items():  # what a run records is what `--config` reads back
         assert config_from_dict(IndoorDH3DTrainConfig, config_to_dict(preset), name) == preset
     with pytest.raises(ConfigError, match="rotation"):

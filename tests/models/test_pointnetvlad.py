@@ -213,9 +213,22 @@ def test_broken_checkpoints_are_format_errors(tmp_path):
 
 
 def test_config_is_validated():
-    for bad in (dict(num_points=0), dict(cluster_size=0), dict(normalise="unit")):
+    for bad in (dict(num_points=0), dict(cluster_size=0), dict(normalise="unit"),
+                dict(reads="images")):  # fmt: skip
         with pytest.raises(ValueError):
             PointNetVLADConfig(**bad)
+    # "camera" adds back a keyframe cloud's centroid: the other inputs have none to add
+    for reads in ("points4096", "points8192"):
+        with pytest.raises(ValueError, match="camera"):
+            PointNetVLADConfig(reads=reads, normalise="camera")
+        assert PointNetVLADConfig(reads=reads, normalise="oxford").reads == reads
+
+
+def test_the_describer_reads_what_its_config_says():
+    for reads in ("clouds", "points4096", "points8192"):
+        cfg = dataclasses.replace(SMALL, reads=reads, normalise="none")
+        describer = PointNetVLADDescriber(build_pointnetvlad(cfg))
+        assert describer.reads == reads and describer.config()["settings"]["reads"] == reads
 
 
 def test_max_over_points_matches_torch_max_values_and_gradient():

@@ -1,10 +1,12 @@
 """The point baselines' inputs: the authors' 4,096-point geometry-only clouds (PointNetVLAD,
 MinkLoc3D) and indoor DH3D's 8,192-point RGB clouds, each rule against a plain re-computation;
 the build writes them (`points4096/`, `points8192/`), records them like the clouds, rebuilds them
-when damaged, counts refused keyframes; the describe loop hands them to a describer."""
+when damaged, pads (and counts) keyframes with too few points for 4,096, refuses (and counts) only
+those without a single point; the describe loop hands them to a describer."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 from pathlib import Path
@@ -156,19 +158,48 @@ def test_adaptive_grid_follows_the_authors_rule(cloud, want_cell):
     assert sub.dtype == np.float32
 
 
-def test_too_few_points_are_refused_before_or_after_the_grid():
-    few = _plane(0.5, 0.5, 0.01)  # 2,500 points
+def _check_padded(made, grid: np.ndarray, key: str) -> None:
+    """A padded cloud: every grid point in grid order, then duplicates of them, seeded by `key`."""
+    n = len(grid)
+    assert made.padded == n and made.xyz.shape == (4096, 3) and made.xyz.dtype == np.float32
+    assert np.array_equal(made.xyz[:n], grid)
+    rows = {r.tobytes() for r in grid}
+    extra = [r.tobytes() for r in made.xyz[n:]]
+    assert set(extra) <= rows  # duplicates of its own points, nothing made up
+    assert len(set(extra)) < len(extra)  # drawn with replacement
+    assert len({r.tobytes() for r in made.xyz}) == n
+
+
+def test_too_few_points_are_padded_before_or_after_the_grid():
+    few = _plane(0.5, 0.5, 0.01)  # 2,500 points, 1 cm apart: each alone in a 1.25 mm cell
     made = authors_points4096(few.astype(np.float64), "s/0")
-    assert (
-        made.xyz is None
-        and made.box_points == 2500
-        and "2500 reconstruction points" in made.refused
-    )
+    assert made.refused is None and made.box_points == 2500
+    assert made.grid_m == FINER_GRIDS_M[-1]  # the finest grid of the adaptive rule
+    # the finest grid's points are the box points themselves (one per cell, as float32)
+    assert {r.tobytes() for r in made.xyz[:2500]} == {r.tobytes() for r in few}
+    _check_padded(made, adaptive_grid(few)[0], "s/0")
+    extra = made.xyz[2500:]
+    assert 900 < len({r.tobytes() for r in extra}) < len(extra)  # ~1,180 distinct of 1,596 draws
+    again = authors_points4096(few.astype(np.float64), "s/0")
+    assert again.xyz.tobytes() == made.xyz.tobytes()  # the same key pads the same way
+    assert authors_points4096(few.astype(np.float64), "s/1").xyz.tobytes() != made.xyz.tobytes()
     stacked = np.repeat(_plane(0.1, 0.1, 0.01), 50, axis=0)  # 5,000 points on 100 spots
     made = authors_points4096(stacked.astype(np.float64), "s/0")
-    assert made.xyz is None and made.grid_m == FINER_GRIDS_M[-1]
-    assert "100 points after the 0.00125 m grid" in made.refused
+    assert made.box_points == 5000 and made.grid_m == FINER_GRIDS_M[-1]
+    _check_padded(made, adaptive_grid(stacked)[0], "s/0")
+    assert made.padded == 100
+    exact = _plane(0.64, 0.64, 0.01)  # exactly 4,096 distinct points: as they are, not padded
+    made = authors_points4096(exact.astype(np.float64), "s/0")
+    assert made.padded is None and np.array_equal(made.xyz, adaptive_grid(exact)[0])
+
+
+def test_only_a_box_without_points_is_refused():
+    empty = authors_points4096(np.zeros((0, 3)), "s/0")
+    assert empty.xyz is None and empty.box_points == 0 and empty.padded is None
+    assert "no reconstruction point in the depth box" in empty.refused
     assert "no depth box" in authors_points4096(None, "s/0").refused
+    one = authors_points4096(np.array([[0.1, 0.2, 1.5]]), "s/0")  # one point is enough
+    assert one.padded == 1 and np.all(one.xyz == np.float32([0.1, 0.2, 1.5]))
 
 
 def test_the_4096_subset_is_uniform_without_replacement_seeded_by_the_key():
@@ -251,14 +282,17 @@ def _source_dir(world: Path, scan: str) -> Path:
 def test_the_build_writes_both_clouds_per_keyframe(tiny_build, tiny_world, tmp_path):
     manifest = Manifest.read(tiny_build)
     made = [kf for kf in manifest.keyframes if kf.points4096 is not None]
-    assert made and all(kf.points8192 is not None for kf in manifest.keyframes)
+    assert made == list(manifest.keyframes)  # every keyframe has one (some padded)
+    assert all(kf.points8192 is not None for kf in manifest.keyframes)
     for kf in manifest.keyframes:
         assert kf.points8192 == f"points8192/{kf.scan}/{kf.frame:06d}.ply"
         dh3d = read_points_ply(manifest.points_path(kf, "points8192"))
         cloud = read_cloud_ply(manifest.cloud_path(kf))
         want = dh3d_points8192(cloud.xyz, cloud.rgb, kf.id)
         assert np.array_equal(dh3d.xyz, want[0]) and np.array_equal(dh3d.rgb, want[1])
-    first = made[0]
+    record = _record(tiny_build, made[0].scan)
+    full = {e["frame"] for e in record["keyframes"] if "points4096_padded" not in e}
+    first = next(kf for kf in made if kf.scan == made[0].scan and kf.frame in full)
     assert first.points4096 == f"points4096/{first.scan}/{first.frame:06d}.ply"
     ply = read_ply(manifest.points_path(first, "points4096"))
     vertex = ply["vertex"].data
@@ -272,7 +306,6 @@ def test_the_build_writes_both_clouds_per_keyframe(tiny_build, tiny_world, tmp_p
     again = authors_points4096(box, first.id)
     got = read_points_ply(manifest.points_path(first, "points4096"))
     assert got.xyz.tobytes() == again.xyz.tobytes()
-    record = _record(tiny_build, first.scan)
     (entry,) = [e for e in record["keyframes"] if e["frame"] == first.frame]
     assert entry["points4096_grid_m"] == again.grid_m
     for kind in ("points4096", "points8192"):
@@ -289,43 +322,81 @@ def test_moved_build_resolves_the_point_clouds(tiny_build, tmp_path):
         path = manifest.points_path(kf, "points8192")
         assert path.parent == tmp_path / "elsewhere" / "points8192" / kf.scan
         assert np.array_equal(read_points_ply(path).xyz, want[kf.id])
-        if kf.points4096 is not None:
-            assert manifest.points_path(kf, "points4096").is_file()
+        assert manifest.points_path(kf, "points4096").is_file()
     gone = manifest.keyframes[0]
     manifest.points_path(gone, "points8192").unlink()
     with pytest.raises(FormatError, match=f"points8192 cloud of keyframe {gone.id}"):
         describe_keyframes(_Recorder("points8192"), manifest, [gone], progress=False)
 
 
-def test_a_keyframe_with_too_few_box_points_is_kept_and_counted(tiny_build):
+def test_a_keyframe_with_too_few_box_points_is_padded_and_counted(tiny_build, tiny_world):
     manifest = Manifest.read(tiny_build)
-    refused = {}
+    padded = {}
     for scan, info in manifest.doc["scans"].items():
         record = _record(tiny_build, scan)
         for entry in record["keyframes"]:  # official recipe: the first crop is the depth box
-            assert ("points4096_detail" in entry) == (entry["num_first_crop"] < 4096)
-        n = sum("points4096_detail" in e for e in record["keyframes"])
-        assert record["points4096_refused"] == info["points4096_refused"] == n
+            assert "points4096_detail" not in entry and entry["points4096"] is not None
+            if entry["num_first_crop"] < 4096:
+                assert 1 <= entry["points4096_padded"] <= entry["num_first_crop"]
+        n = sum("points4096_padded" in e for e in record["keyframes"])
+        assert record["points4096_padded"] == info["points4096_padded"] == n
+        assert record["points4096_refused"] == info["points4096_refused"] == 0
         if n:
-            refused[scan] = n
-    assert refused, "the tiny world has keyframes whose depth box holds < 4,096 points"
-    assert manifest.doc["summary"]["points4096_refused"] == refused
-    bad = [kf for kf in manifest.keyframes if kf.points4096 is None]
-    assert len(bad) == sum(refused.values())
-    for kf in bad:  # still a place with its cloud and its other inputs
-        assert manifest.cloud_path(kf).is_file() and kf.points8192 is not None
-        assert kf.id in {q.id for q in manifest.ground_truth(kf.split).queries} | set(
-            manifest.ground_truth(kf.split).database
-        )
-        with pytest.raises(InputError, match=f"{kf.id} has no points4096 cloud.*fewer than 4,096"):
-            manifest.points_path(kf, "points4096")
+            padded[scan] = n
+    assert padded, "the tiny world has keyframes whose depth box holds < 4,096 points"
+    assert manifest.doc["summary"]["points4096_padded"] == padded
+    assert manifest.doc["summary"]["points4096_refused"] == {}
+    short = []
+    for kf in manifest.keyframes:
+        (entry,) = [e for e in _record(tiny_build, kf.scan)["keyframes"] if e["frame"] == kf.frame]
+        if "points4096_padded" in entry:
+            short.append((kf, entry))
+    assert len(short) == sum(padded.values())
+    for kf, entry in short:  # the file: the padded cloud, its distinct points as recorded
+        got = read_points_ply(manifest.points_path(kf, "points4096")).xyz
+        assert got.shape == (4096, 3)
+        assert len({r.tobytes() for r in got}) == entry["points4096_padded"]
+        scan = Scan(_source_dir(tiny_world, kf.scan))
+        depth = scan.depth_mm(kf.frame).astype(np.float32) / np.float32(1000.0)
+        box = depth_box_points(scan.reconstruction("high").xyz, kf.pose, depth,
+                               scan.depth_intrinsics)  # fmt: skip
+        again = authors_points4096(box, kf.id)
+        assert got.tobytes() == again.xyz.tobytes() and again.padded == entry["points4096_padded"]
+        assert entry["points4096_grid_m"] == again.grid_m
+    # a points4096 describer now describes every keyframe of a split (before: an error)
+    split = short[0][0].split
+    keyframes = manifest.split_keyframes(split)
+    x, _ = describe_keyframes(_Recorder("points4096"), manifest, keyframes, progress=False)
+    assert x.shape == (len(keyframes), 3)
 
 
-def test_the_build_summary_counts_refused_keyframes(tiny_world, tmp_path):
-    scan_dir = _source_dir(tiny_world, "scene0001_01")  # one of its keyframes is refused
+def test_the_build_summary_counts_padded_keyframes(tiny_world, tmp_path):
+    scan_dir = _source_dir(tiny_world, "scene0001_01")  # one of its keyframes is padded
     report = run_build(scan_dir, tmp_path / "out", BuildConfig(), progress=False)
-    line = next(s for s in format_summary(report, tmp_path / "out").splitlines() if "4,096" in s)
-    assert "keyframes without a 4,096-point cloud" in line and "scene0001_01 1" in line
+    lines = format_summary(report, tmp_path / "out").splitlines()
+    (line,) = [s for s in lines if "4,096" in s]
+    assert "keyframes whose 4,096-point cloud is padded" in line and "scene0001_01 1" in line
+
+
+def test_a_keyframe_without_a_depth_box_is_refused_and_counted(tiny_world, tmp_path):
+    # Only the visible recipe can keep a keyframe whose depth box is empty: the official one's
+    # keyframe cloud is cut from that box. A far limit below every depth leaves no box at all.
+    scan_dir = _source_dir(tiny_world, SCAN)
+    cfg = BuildConfig(crop="visible", depth_max_m=0.01, points8192=False)
+    report = run_build(scan_dir, tmp_path / "out", cfg, progress=False)
+    record = _record(tmp_path / "out", SCAN)
+    n = len(record["keyframes"])
+    assert n and record["points4096_refused"] == n and record["points4096_padded"] == 0
+    assert all("no depth box" in e["points4096_detail"] for e in record["keyframes"])
+    manifest = Manifest.read(tmp_path / "out")
+    assert manifest.doc["summary"]["points4096_refused"] == {SCAN: n}
+    for kf in manifest.keyframes:  # still a place with its cloud
+        assert kf.points4096 is None and manifest.cloud_path(kf).is_file()
+        with pytest.raises(InputError, match=f"{kf.id} has no points4096 cloud.*points4096_detail"):
+            manifest.points_path(kf, "points4096")
+    lines = format_summary(report, tmp_path / "out").splitlines()
+    (line,) = [s for s in lines if "4,096" in s]
+    assert "keyframes without a 4,096-point cloud" in line and f"{SCAN} {n}" in line
 
 
 def test_a_deleted_or_truncated_point_cloud_is_rebuilt_by_a_re_run(
@@ -349,6 +420,10 @@ def test_a_deleted_or_truncated_point_cloud_is_rebuilt_by_a_re_run(
         record = _record(out, kf.scan)
         frames = record["frames_written"]
         assert not is_up_to_date(record, out, config_hash, record["inputs"], frames)
+    record = _record(out, next(iter(untouched)))
+    assert is_up_to_date(record, out, config_hash, record["inputs"], record["frames_written"])
+    del record["points4096_padded"]  # a record from before the padding: made again
+    assert not is_up_to_date(record, out, config_hash, record["inputs"], record["frames_written"])
     report = run_build(tiny_world, out, BuildConfig(), progress=False)
     assert report.complete and report.built == sorted([deleted.scan, truncated.scan])
     assert untouched <= set(report.up_to_date)
@@ -375,6 +450,7 @@ def test_switched_off_the_build_makes_none(tiny_world, tmp_path):
             with pytest.raises(InputError, match=f"{kind}=true"):
                 manifest.points_path(kf, kind)
     assert manifest.doc["summary"]["points4096_refused"] == {}
+    assert manifest.doc["summary"]["points4096_padded"] == {}
     with pytest.raises(ValueError, match="point kind"):
         manifest.points_path(manifest.keyframes[0], "points1024")
     with pytest.raises(ValueError, match="points4096 must be true or false"):
@@ -386,19 +462,23 @@ def test_record_point_fields_are_checked(tmp_path):
              "camera_centre": [0, 0, 0], "pose": np.eye(4).tolist(), "cloud": "c.ply",
              "recipe": "official"}  # fmt: skip
     good = {"points4096": "p.ply", "points4096_bytes": 3, "points4096_grid_m": 0.04,
-            "points8192": None}  # fmt: skip
-    check_scan_record({"keyframes": [{**entry, **good}], "points4096_refused": 0}, tmp_path)
+            "points4096_padded": 100, "points8192": None}  # fmt: skip
+    check_scan_record({"keyframes": [{**entry, **good}], "points4096_refused": 0,
+                       "points4096_padded": 1}, tmp_path)  # fmt: skip
     for bad, field in (
         ({"points4096": 5}, "keyframes[0].points4096"),
         ({"points8192": "p.ply", "points8192_bytes": -1}, "keyframes[0].points8192_bytes"),
         ({"points4096_detail": ["x"]}, "keyframes[0].points4096_detail"),
         ({"points4096_grid_m": 0}, "keyframes[0].points4096_grid_m"),
+        ({"points4096_padded": 0}, "keyframes[0].points4096_padded"),
     ):
         with pytest.raises(FormatError) as err:
             check_scan_record({"keyframes": [{**entry, **bad}]}, tmp_path)
         assert err.value.field == field
-    with pytest.raises(FormatError):
-        check_scan_record({"keyframes": [], "points4096_refused": "2"}, tmp_path)
+    for field in ("points4096_refused", "points4096_padded"):
+        with pytest.raises(FormatError) as err:
+            check_scan_record({"keyframes": [], field: "2"}, tmp_path)
+        assert err.value.field == field
 
 
 # ---------------------------------------------------------------- the describe loop
@@ -423,7 +503,7 @@ class _Recorder:
 
 def test_describe_keyframes_hands_a_point_describer_its_clouds(tiny_build):
     manifest = Manifest.read(tiny_build)
-    with_4096 = [kf for kf in manifest.keyframes if kf.points4096 is not None]
+    with_4096 = list(manifest.keyframes)  # every keyframe has one
     describer = _Recorder("points4096")
     x, _ = describe_keyframes(describer, manifest, with_4096, batch_size=3, progress=False)
     assert x.shape == (len(with_4096), 3)
@@ -437,7 +517,7 @@ def test_describe_keyframes_hands_a_point_describer_its_clouds(tiny_build):
     describe_keyframes(describer, manifest, manifest.keyframes, progress=False)
     assert all(c.xyz.shape == (8192, 3) for _, c in describer.seen)
     assert any(c.rgb.any() for _, c in describer.seen)
-    missing = next(kf for kf in manifest.keyframes if kf.points4096 is None)
+    missing = dataclasses.replace(manifest.keyframes[0], points4096=None)
     with pytest.raises(InputError, match=f"keyframe {missing.id} has no points4096"):
         describe_keyframes(_Recorder("points4096"), manifest, [missing], progress=False)
 
@@ -452,7 +532,7 @@ def test_points_path_says_why_a_keyframe_has_none(tmp_path):
     cases = (
         ({"sources": {"format": "scannetpr-release"}, "config": {"points4096": True}}, "release"),
         ({"config": {}}, "points8192=true"),  # a build made before the baseline clouds
-        ({"config": {"points4096": True}}, "fewer than 4,096"),
+        ({"config": {"points4096": True}}, "points4096_detail"),
     )
     for doc, why in cases:
         manifest = Manifest(BuildLayout(tmp_path), doc, (kf,), "id")

@@ -160,6 +160,9 @@ def test_presets_state_the_paper_settings():
     assert t.optimiser.lr == 1e-5 and t.optimiser.weight_decay == 1e-3 and paper.loop.epochs == 40
     assert t.train_variation and t.queries_per_step == 8
     assert metric.model.network.quantization_m == 0.04 and metric.training.optimiser.lr == 1e-3
+    # training loads what the describer reads: the authors' 4,096-point clouds for the paper's
+    for name, want in (("paper", "points4096"), ("metric", "points4096"), ("tiny", "clouds")):
+        assert MINKLOC3D_METHOD.reads(PRESETS[name].model) == want
 
 
 def parse(*words: str) -> argparse.Namespace:

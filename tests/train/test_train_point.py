@@ -1,20 +1,24 @@
-"""`train-point` on the tiny synthetic world: PointNetVLAD's smoke run, presets and the command."""
+"""`train-point` on the tiny synthetic world: PointNetVLAD's smoke runs (on the keyframe clouds and
+on the 4,096-point clouds: training loads what the describer reads), presets and the command."""
 
 from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 import torch
 
+from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.errors import ConfigError
 from cgisnet.io.manifest import Manifest
+from cgisnet.io.ply import read_ply
 from cgisnet.models.checkpoint import load_checkpoint
-from cgisnet.models.pointnetvlad import POINTNETVLAD_KIND, pointnetvlad_describer
-from cgisnet.retrieval.describe import describe_keyframes
+from cgisnet.models.pointnetvlad import POINTNETVLAD_KIND, pointnetvlad_describer, prepare_points
+from cgisnet.retrieval.describe import describe_keyframes, read_points_ply
 from cgisnet.scannetpr import BuildConfig, run_build
 from cgisnet.train import cli_point
 from cgisnet.train.point_baseline import PointBaselineTask, train_point_baseline, tuple_losses
@@ -88,6 +92,7 @@ def test_smoke_training_loss_goes_down_and_checkpoint_describes(build, tiny_run)
     describer = pointnetvlad_describer(state, out / "last.pt")
     cfg = describer.config()
     assert "3 epoch(s)" in cfg["provenance"] and "random init" in cfg["provenance"]
+    assert "keyframe clouds" in cfg["provenance"] and describer.reads == task.reads == "clouds"
     assert cfg["settings"]["tuples"] == "2+4+1" and cfg["settings"]["num_points"] == 256
     manifest = Manifest.read(build)
     val = manifest.split_keyframes("val")
@@ -104,6 +109,50 @@ def test_smoke_training_loss_goes_down_and_checkpoint_describes(build, tiny_run)
     )  # fmt: skip
 
 
+def test_training_reads_the_4096_point_clouds_the_describer_reads(build, tmp_path):
+    tiny = PRESETS["tiny"]
+    cfg = dataclasses.replace(tiny, name="PointNetVLAD (tiny, 4,096-point clouds)",
+                              model=dataclasses.replace(tiny.model, reads="points4096",
+                                                        normalise="none"),
+                              loop=dataclasses.replace(tiny.loop, epochs=2))  # fmt: skip
+    manifest = Manifest.read(build)
+    by_id = {kf.id: kf for kf in manifest.keyframes}
+    task = PointBaselineTask(POINTNETVLAD_METHOD, build, cfg, progress=False)
+    task.setup(torch.device("cpu"), Distributed(), None)
+    assert task.reads == "points4096" and task.describer().reads == "points4096"
+    assert set(task.data.sampler.keys) <= set(task.paths)
+    for key, path in task.paths.items():  # what the task loads: the builder's files, as stored
+        assert path == manifest.points_path(by_id[key], "points4096")
+        cloud = task.read(path)
+        vertex = read_ply(path)["vertex"].data
+        assert cloud.xyz.shape == (4096, 3)
+        assert all(np.array_equal(cloud.xyz[:, k], vertex[a]) for k, a in enumerate("xyz"))
+    # a step stacks the describer's input of those files (not of the keyframe clouds)
+    _, inputs = task.epoch_steps(1)
+    batch = next(iter(task.step_batches(inputs[:1]))).numpy()
+    want = [prepare_points(cfg.model, read_points_ply(task.paths[k]), k, d) for k, d in inputs[0]]
+    assert np.array_equal(batch, np.stack(want))
+    key = inputs[0][0][0]
+    other = prepare_points(cfg.model, read_cloud_ply(manifest.cloud_path(by_id[key])), key)
+    assert not np.array_equal(batch[0], other)
+    assert batch[0][:, 2].mean() > 0.3  # the camera frame as stored: z is depth, not zero-meaned
+    out = tmp_path / "run"
+    train_point_baseline(POINTNETVLAD_METHOD, build, out, cfg, "cpu", progress=False)
+    describer = pointnetvlad_describer(load_checkpoint(out / "last.pt"), out / "last.pt")
+    assert describer.reads == "points4096"
+    assert "4,096-point clouds" in describer.config()["provenance"]
+    epochs = range(1, cfg.loop.epochs + 1)
+    before, after = mean_loss(task, task.net, epochs), mean_loss(task, describer.net, epochs)
+    assert after < 0.9 * before, (before, after)
+
+
+def test_a_method_must_read_what_its_describer_reads(build):
+    odd = dataclasses.replace(POINTNETVLAD_METHOD, reads=lambda model: "points8192")
+    task = PointBaselineTask(odd, build, PRESETS["tiny"], progress=False)
+    with pytest.raises(ConfigError, match="describer reads 'clouds'"):
+        task.setup(torch.device("cpu"), Distributed(), None)
+
+
 def test_presets_state_the_paper_settings():
     paper = PRESETS["paper"]
     t = paper.training
@@ -115,6 +164,12 @@ def test_presets_state_the_paper_settings():
     assert m.feature_transform and m.gating and m.add_batch_norm and not m.use_colour
     assert PRESETS["cgis_tuples"].training.tuples.num_negatives == 6
     assert PRESETS["oxford_norm"].model.normalise == "oxford"
+    # the authors' input: their 4,096-point clouds as stored (camera frame, not normalised)
+    for name in ("paper", "cgis_tuples", "oxford_norm", "demo"):
+        assert PRESETS[name].model.reads == "points4096"
+        assert POINTNETVLAD_METHOD.reads(PRESETS[name].model) == "points4096"
+    assert m.normalise == "none" and PRESETS["cgis_tuples"].model.normalise == "none"
+    assert PRESETS["tiny"].model.reads == "clouds" and PRESETS["tiny"].model.normalise == "camera"
 
 
 def parse(*words: str) -> argparse.Namespace:

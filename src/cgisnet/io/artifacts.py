@@ -312,8 +312,8 @@ def check_scan_record(doc: dict, path: Path) -> None:
     has_labels a bool, keyframes (`checked_keyframe`, and the optional colour image: `image` a
     string or null, `image_bytes` and `image_detail` when given; likewise the point baselines'
     clouds `points4096` / `points8192`), the other stored frames ({frame, cloud, num_points}),
-    candidates a list, skipped {reason: count}, images_unreadable and points4096_refused counts.
-    Absent ones take their defaults."""
+    candidates a list, skipped {reason: count}, images_unreadable, points4096_refused and
+    points4096_padded counts. Absent ones take their defaults."""
     for key in ("scan", "scene", "status"):
         if key in doc:
             checked_str(doc[key], path, key)
@@ -341,6 +341,7 @@ def check_scan_record(doc: dict, path: Path) -> None:
         checked_int(count, path, f"skipped.{reason}")
     checked_int(doc.get("images_unreadable", 0), path, "images_unreadable")
     checked_int(doc.get("points4096_refused", 0), path, "points4096_refused")
+    checked_int(doc.get("points4096_padded", 0), path, "points4096_padded")
 
 
 def _check_keyframe_image(entry: Mapping, path: Path, where: str) -> None:
@@ -357,7 +358,8 @@ def _check_keyframe_image(entry: Mapping, path: Path, where: str) -> None:
 def _check_keyframe_points(entry: Mapping, path: Path, where: str) -> None:
     """A record keyframe's point-baseline fields, per kind (`layout.POINT_KINDS`): the path a
     string or null (absent: none), `<kind>_bytes` a size, `<kind>_detail` why there is none,
-    `<kind>_grid_m` the grid the cloud was made with."""
+    `<kind>_grid_m` the grid the cloud was made with, `<kind>_padded` the (>= 1) distinct points
+    of a cloud padded with duplicates."""
     for kind in POINT_KINDS:
         if entry.get(kind) is not None:
             checked_str(entry[kind], path, f"{where}.{kind}")
@@ -367,3 +369,5 @@ def _check_keyframe_points(entry: Mapping, path: Path, where: str) -> None:
             checked_str(entry[f"{kind}_detail"], path, f"{where}.{kind}_detail")
         if f"{kind}_grid_m" in entry:
             checked_positive(entry[f"{kind}_grid_m"], path, f"{where}.{kind}_grid_m")
+        if f"{kind}_padded" in entry:
+            checked_int(entry[f"{kind}_padded"], path, f"{where}.{kind}_padded", minimum=1)

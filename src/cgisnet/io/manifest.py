@@ -55,7 +55,8 @@ class Keyframe:
     (absolute for the release reader); None when the build kept no image for it."""
     points4096: str | None = None
     """The authors' 4,096-point geometry-only cloud (PointNetVLAD, MinkLoc3D), relative to the
-    build folder; None when the build made none for it (refused: too few points in its box)."""
+    build folder; None when the build made none for it (refused: no point in its depth box). A
+    keyframe with fewer than 4,096 points in its box has one, padded with duplicates."""
     points8192: str | None = None
     """Indoor DH3D's 8,192-point RGB cloud, relative to the build folder; None when the build made
     none."""
@@ -174,8 +175,8 @@ class Manifest:
             why = f"the build made none: re-run `cgisnet build` with {kind}=true, the default"
         else:  # only the 4,096-point cloud is ever refused
             why = (
-                "its depth box holds fewer than 4,096 reconstruction points; see points4096_detail "
-                f"in {BuildLayout.scan_record_rel(keyframe.scan)}"
+                "the build refused it one, e.g. no reconstruction point in its depth box; see "
+                f"points4096_detail in {BuildLayout.scan_record_rel(keyframe.scan)}"
             )
         raise InputError(
             f"{self.layout.manifest}: keyframe {keyframe.id} has no {kind} cloud ({why})"

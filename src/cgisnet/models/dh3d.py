@@ -16,7 +16,9 @@ the head share one FPS when they sample the same count (DH3D runs the same deter
 The network is thus a function of the point set: descriptors do not depend on point order.
 
 `dh3d_points` brings any `Cloud` to `num_points` by DH3D's rule; `IndoorDH3DDescriber` is the
-describer; checkpoints are `dh3d_checkpoint_fields` (kind `DH3D_KIND`) → `indoor_dh3d_describer`.
+describer, reading what the config's `reads` says (the keyframe clouds or the builder's
+8,192-point clouds, which the rule takes whole at 8,192 points); checkpoints are
+`dh3d_checkpoint_fields` (kind `DH3D_KIND`) → `indoor_dh3d_describer`.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -54,6 +56,7 @@ from cgisnet.models.netvlad_loupe import NetVLADLoupe
 DH3D_KIND = "cgisnet.indoor_dh3d/1"
 """The `kind` of an Indoor DH3D checkpoint."""
 DH3D_NAME = "Indoor DH3D"
+READS = ("clouds", "points8192")
 
 
 @dataclass(frozen=True)
@@ -62,6 +65,9 @@ class IndoorDH3DConfig:
 
     num_points: int = 8192
     """Points per cloud: more → the nearest the centroid, fewer → padded with duplicates."""
+    reads: Literal["clouds", "points8192"] = "clouds"
+    """What the describer reads (and training loads): the keyframe clouds, or the builder's
+    8,192-point clouds (DH3D's rule already applied to them: docs/data-format.md)."""
     use_colour: bool = True
     """6-D input (xyz + rgb, FD-SLAM's variant); False = xyz only (upstream DH3D)."""
     colour_scale: float = 1.0 / 255.0
@@ -108,6 +114,8 @@ class IndoorDH3DConfig:
                 raise ValueError(f"{name} must lie in [neighbours, num_points]")
         if not self.colour_scale > 0:
             raise ValueError(f"colour_scale must be > 0, got {self.colour_scale}")
+        if self.reads not in READS:
+            raise ValueError(f"reads must be one of {READS}, got {self.reads!r}")
 
     @property
     def in_dim(self) -> int:
@@ -288,9 +296,8 @@ def dh3d_points(
 
 
 class IndoorDH3DDescriber:
-    """`IndoorDH3D` behind the describer contract: clouds of any size → (B, output_dim)."""
-
-    reads = "clouds"
+    """`IndoorDH3D` behind the describer contract: clouds of any size → (B, output_dim); it
+    reads what its config's `reads` says."""
 
     def __init__(
         self,
@@ -302,6 +309,7 @@ class IndoorDH3DDescriber:
     ) -> None:
         self.net, self.name, self.provenance = net, name, provenance
         self.settings, self.batch_size = dict(settings or {}), batch_size
+        self.reads = net.cfg.reads
 
     @property
     def dim(self) -> int:
@@ -332,7 +340,8 @@ class IndoorDH3DDescriber:
 
     def config(self) -> dict[str, Any]:
         cfg = self.net.cfg
-        settings = {"points": cfg.num_points, "input": "xyz+rgb/255" if cfg.use_colour else "xyz",
+        settings = {"reads": cfg.reads, "points": cfg.num_points,
+                    "input": "xyz+rgb/255" if cfg.use_colour else "xyz",
                     "k": cfg.neighbours, "fps": cfg.global_points, "clusters": cfg.num_clusters,
                     "dim": cfg.output_dim, **self.settings}  # fmt: skip
         return {"method": self.name, "network_config": config_dict(cfg),

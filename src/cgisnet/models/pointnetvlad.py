@@ -10,10 +10,12 @@ over all B·N points):
   64→64, 64→128 (BN + ReLU); 128→1024 with BN and **no ReLU**; **no max-pool**.
 - `NetVLADLoupe(1024, 64, 256, gating, BN)`, which has **no final L2**.
 
-`PointNetVLADDescriber` brings a cloud of any size to `num_points` (`prepare_points`), normalises
-its coordinates as configured, runs the net in eval mode and L2-normalises the output for the
-project's L2 database (the net itself has no final L2; the ranking by L2 of normalised vectors is
-the ranking by cosine). Checkpoints: kind `POINTNETVLAD_KIND`, `pointnetvlad_describer`.
+`PointNetVLADDescriber` reads what its config's `reads` says (the keyframe clouds, or the
+builder's copy of the authors' 4,096-point clouds, or the 8,192-point ones), brings a cloud of
+any size to `num_points` (`prepare_points`), normalises its coordinates as configured, runs the
+net in eval mode and L2-normalises the output for the project's L2 database (the net itself has
+no final L2; the ranking by L2 of normalised vectors is the ranking by cosine). Checkpoints:
+kind `POINTNETVLAD_KIND`, `pointnetvlad_describer`.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ POINTNETVLAD_KIND = "cgisnet.pointnetvlad/1"
 """The `kind` of a PointNetVLAD checkpoint (`cgisnet train-point --method pointnetvlad`)."""
 
 NORMALISATIONS = ("none", "oxford", "camera")
+READS = ("clouds", "points4096", "points8192")
 
 
 @dataclass(frozen=True)
@@ -66,11 +69,18 @@ class PointNetVLADConfig:
     """Context gating after the reduction."""
     add_batch_norm: bool = True
     """BatchNorm in NetVLAD's assignment, after its reduction and in the gating (else biases)."""
+    reads: Literal["clouds", "points4096", "points8192"] = "clouds"
+    """What the describer reads (and training loads): "clouds" = the keyframe clouds
+    (zero-meaned camera frame, colour); "points4096" = the builder's copy of the authors'
+    4,096-point geometry-only clouds (camera frame, not zero-meaned: the CGiS `_sub.bin`
+    files, §3.1); "points8192" = indoor DH3D's 8,192-point clouds (zero-meaned, colour)."""
     normalise: Literal["none", "oxford", "camera"] = "none"
-    """Coordinates fed to the net: "none" = as stored (the builder's zero-meaned camera frame);
-    "oxford" = the Oxford benchmark's zero-mean and scale into [−1, 1] (max |coordinate| = 1);
-    "camera" = the stored centroid added back (un-meaned camera frame, as the CGiS `_sub.bin`
-    files the authors' loader read, which did not normalise: §3.1, §3.3)."""
+    """Coordinates fed to the net: "none" = as read (the keyframe clouds' zero-meaned camera
+    frame; for "points4096" the un-meaned camera frame, i.e. the authors' input, whose loader did
+    not normalise: §3.1, §3.3); "oxford" = the Oxford benchmark's zero-mean and scale into
+    [−1, 1] (max |coordinate| = 1); "camera" = the keyframe cloud's stored centroid added back
+    (un-meaned camera frame, as the authors' files; "clouds" only: the other inputs record no
+    centroid, and "points4096" is in that frame already)."""
     use_colour: bool = False
     """Also feed r, g, b / 255 beside x, y, z (not [PNV]: its input is geometry only)."""
     sample_seed: int = 0
@@ -82,6 +92,13 @@ class PointNetVLADConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.normalise not in NORMALISATIONS:
             raise ValueError(f"normalise must be one of {NORMALISATIONS}, got {self.normalise!r}")
+        if self.reads not in READS:
+            raise ValueError(f"reads must be one of {READS}, got {self.reads!r}")
+        if self.normalise == "camera" and self.reads != "clouds":
+            raise ValueError(
+                f"normalise='camera' adds back a keyframe cloud's centroid, which {self.reads} "
+                "clouds do not record (points4096 are in the camera frame already: use 'none')"
+            )
 
     @property
     def in_channels(self) -> int:
@@ -240,15 +257,15 @@ def prepare_points(
 
 def model_settings(cfg: PointNetVLADConfig) -> dict[str, Any]:
     """The network's main settings, flat (for the report's settings table)."""
-    return {"num_points": cfg.num_points, "normalise": cfg.normalise, "colour": cfg.use_colour,
+    return {"reads": cfg.reads, "num_points": cfg.num_points, "normalise": cfg.normalise,
+            "colour": cfg.use_colour,
             "feature_transform": cfg.feature_transform, "clusters": cfg.cluster_size,
             "output_dim": cfg.output_dim}  # fmt: skip
 
 
 class PointNetVLADDescriber:
-    """A `PointNetVLAD` behind the describer contract: clouds → unit (B, output_dim) rows."""
-
-    reads = "clouds"
+    """A `PointNetVLAD` behind the describer contract: clouds → unit (B, output_dim) rows; it
+    reads what its config's `reads` says."""
 
     def __init__(
         self,
@@ -259,6 +276,7 @@ class PointNetVLADDescriber:
         batch_size: int = 8,
     ) -> None:
         self.net, self.cfg, self.name, self.batch_size = net, net.cfg, name, batch_size
+        self.reads = net.cfg.reads
         self.provenance = provenance
         self.settings = {**model_settings(net.cfg), **(settings or {})}
 

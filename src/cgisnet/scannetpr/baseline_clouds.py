@@ -3,9 +3,12 @@
 
 - `authors_points4096` is the authors' generator (docs/data-format.md, `points4096/`): the
   reconstruction moved into the camera frame and cropped to the axis-aligned box of the
-  back-projected depth map (the official recipe's first crop, no sphere); refused below 4,096
-  points; a 0.04 m grid made finer or coarser by `adaptive_grid`; a uniform random 4,096 without
-  replacement. Camera-frame metres, not zero-meaned, not scaled, as the authors stored them.
+  back-projected depth map (the official recipe's first crop, no sphere); a 0.04 m grid made
+  finer or coarser by `adaptive_grid`; a uniform random 4,096 without replacement. Camera-frame
+  metres, not zero-meaned, not scaled, as the authors stored them. Where the authors dropped a
+  frame (fewer than 4,096 points in its box, or after the finest grid), the grid's points are
+  padded to 4,096 with random duplicates instead: every method then has the same keyframes
+  (database and queries). Only a box without a single point gives no cloud.
 - `dh3d_points8192` is DH3D's fixed-size rule applied to the keyframe's stored cloud (zero-meaned,
   with colour): the 8,192 points nearest its centroid, shuffled; fewer points are padded with
   random duplicates.
@@ -59,13 +62,17 @@ class Points4096:
     """One keyframe's 4,096-point cloud, or why it has none."""
 
     xyz: np.ndarray | None
-    """(4096, 3) float32 camera-frame metres, in the random draw's order; None when refused."""
+    """(4096, 3) float32 camera-frame metres, in the random draw's order (padded: the grid's
+    points in grid order, then the duplicates); None when refused."""
     box_points: int
     """Reconstruction points in the depth box (before the grid)."""
     grid_m: float | None
     """The grid cell the adaptive rule settled on (None when refused before the grid)."""
     refused: str | None = None
-    """Why there is no cloud: the box (or the finest grid) holds fewer than 4,096 points."""
+    """Why there is no cloud: no depth box, or not a single point in it."""
+    padded: int | None = None
+    """The distinct points the cloud holds (fewer than 4,096: the rest are duplicates of them);
+    None when it was not padded."""
 
 
 def adaptive_grid(points: np.ndarray, target: int = POINTS4096) -> tuple[np.ndarray, float]:
@@ -109,23 +116,29 @@ def depth_box_points(
 
 def authors_points4096(box_points: np.ndarray | None, key: str) -> Points4096:
     """The authors' 4,096-point cloud (module docstring) of a frame's depth-box points
-    (`depth_box_points`; None: no depth box), the draw seeded by `key`. A frame is refused when
-    its box holds fewer than 4,096 points (the authors skipped it) or, in theory, when the grid
-    leaves fewer (the authors wrote such a cloud, which their loaders then rejected)."""
+    (`depth_box_points`; None: no depth box), the draws seeded by `key`.
+
+    The box points always go through `adaptive_grid`; with fewer than 4,096 of them it tries
+    every finer cell and ends at the finest (1.25 mm, which merges only points that nearly
+    coincide). More than 4,096 grid points: a uniform random 4,096 without replacement; exactly
+    4,096: as they are; fewer (the authors dropped such a frame): every grid point in grid order,
+    then 4,096 − n duplicates drawn uniformly with replacement (`padded` = n). Refused only when
+    there is no depth box or not a single point in it (nothing to pad)."""
     if box_points is None:
         return Points4096(None, 0, None, "no pixel with depth: no depth box")
-    if len(box_points) < POINTS4096:
-        why = f"{len(box_points)} reconstruction points in the depth box, fewer than {POINTS4096}"
-        return Points4096(None, len(box_points), None, why)
+    if len(box_points) == 0:
+        return Points4096(None, 0, None, "no reconstruction point in the depth box")
     # float32 before the grid, as the authors' grid subsampling took it
     sub, cell = adaptive_grid(np.asarray(box_points, np.float32))
-    if len(sub) < POINTS4096:
-        why = f"{len(sub)} points after the {cell} m grid, fewer than {POINTS4096}"
-        return Points4096(None, len(box_points), cell, why)
+    rng = np.random.default_rng(key_seed(key, SEED_POINTS4096))
+    padded = None
     if len(sub) > POINTS4096:  # exactly 4,096 are kept in grid order, as the authors did
-        rng = np.random.default_rng(key_seed(key, SEED_POINTS4096))
         sub = sub[rng.choice(len(sub), POINTS4096, replace=False)]
-    return Points4096(np.ascontiguousarray(sub, np.float32), len(box_points), cell)
+    elif len(sub) < POINTS4096:
+        padded = len(sub)
+        extra = rng.choice(padded, POINTS4096 - padded, replace=True)
+        sub = np.concatenate([sub, sub[extra]])
+    return Points4096(np.ascontiguousarray(sub, np.float32), len(box_points), cell, padded=padded)
 
 
 def dh3d_points8192(
@@ -190,14 +203,19 @@ def keep_baseline_clouds(
             log.warning("%s has no 4,096-point cloud: %s", key, made.refused)
             entry["points4096_detail"] = made.refused
         else:
+            comments = [f"grid_m {made.grid_m!r}"]
+            if made.padded is not None:
+                log.info("%s: 4,096-point cloud padded from %d points", key, made.padded)
+                comments.append(f"padded_from {made.padded}")
             target = folders["points4096"] / f"{cut.frame:06d}.ply"
-            size = write_points_ply(target, "points4096", made.xyz, None,
-                                    [f"grid_m {made.grid_m!r}"])  # fmt: skip
+            size = write_points_ply(target, "points4096", made.xyz, None, comments)
             entry.update(
                 points4096=BuildLayout.points_rel("points4096", scan_id, cut.frame),
                 points4096_bytes=size,
                 points4096_grid_m=made.grid_m,
             )
+            if made.padded is not None:
+                entry["points4096_padded"] = made.padded
     if folders.get("points8192") is not None:
         xyz, rgb = dh3d_points8192(cloud.xyz, cloud.rgb, key)
         comments = []

@@ -121,7 +121,8 @@ def format_summary(report: BuildReport, out: Path) -> str:
 
 def _unused_input_lines(summary: dict) -> list[str]:
     """What was read but not used: unmapped labels, unlabelled scans, NaN vertices, keyframe
-    colour images that do not read, keyframes refused a 4,096-point cloud."""
+    colour images that do not read, keyframes refused a 4,096-point cloud; and the keyframes whose
+    4,096-point cloud is padded with duplicates."""
     lines = []
     unmapped = summary.get("labels_unmapped", {})
     if unmapped:
@@ -154,9 +155,17 @@ def _unused_input_lines(summary: dict) -> list[str]:
     refused = summary.get("points4096_refused", {})
     if refused:
         lines.append(
-            f"keyframes without a 4,096-point cloud (fewer than 4,096 points in the depth box; see "
+            f"keyframes without a 4,096-point cloud (no point in the depth box; see "
             f"'points4096_detail' in the scan's record): {sum(refused.values())} in "
             f"{len(refused)} scan(s): " + ", ".join(f"{s} {n}" for s, n in sorted(refused.items()))
+        )
+    padded = summary.get("points4096_padded", {})
+    if padded:
+        lines.append(
+            f"keyframes whose 4,096-point cloud is padded with duplicates (fewer than 4,096 points "
+            f"in the depth box or after the finest grid; see 'points4096_padded' in the scan's "
+            f"record): {sum(padded.values())} in {len(padded)} scan(s): "
+            + ", ".join(f"{s} {n}" for s, n in sorted(padded.items()))
         )
     return lines
 

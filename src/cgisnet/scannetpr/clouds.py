@@ -9,7 +9,8 @@ done-marker, so a build killed at any moment redoes at most the scans that were 
 input never raises out of `build_scan`: a scan that cannot be read at all gets a `failed` record
 naming why; a bad frame is skipped and recorded with its reason; a keyframe whose colour image
 cannot be read keeps its cloud (the place is made from depth) and is recorded without an image;
-one whose depth box holds too few points for the 4,096-point cloud is recorded without one.
+one whose depth box holds fewer than 4,096 points gets a 4,096-point cloud padded with duplicates
+(recorded and counted), one whose box holds none is recorded without one.
 """
 
 from __future__ import annotations
@@ -59,7 +60,8 @@ def is_up_to_date(
     record: dict | None, out: Path, config_hash: str, fingerprint: str, frames: bool = False
 ) -> bool:
     """A record is current if it was made with this config from these inputs (and with or without
-    the frame clouds, as asked now) and every file it lists exists as written."""
+    the frame clouds, as asked now) by a builder that pads short 4,096-point clouds, and every
+    file it lists exists as written."""
     if not isinstance(record, dict) or record.get("format") != RECORD_FORMAT:
         return False
     try:  # a damaged record is not current: the scan is rebuilt, not a traceback
@@ -70,7 +72,17 @@ def is_up_to_date(
         return False
     if bool(record.get("frames_written", False)) != frames:
         return False
+    if _made_before_padding(record):
+        return False
     return not damaged_clouds(out, record)
+
+
+def _made_before_padding(record: dict) -> bool:
+    """A scan built before a keyframe with fewer than 4,096 box points got a padded 4,096-point
+    cloud (such keyframes had none): built again. The release reader's records make no such
+    clouds, and a failed scan none at all."""
+    built = record.get("recipe") != "release" and record.get("status") == "ok"
+    return built and "points4096_padded" not in record
 
 
 def damaged_clouds(out: Path, record: dict) -> list[str]:
@@ -150,6 +162,7 @@ def build_scan(
             frames=[],
             images_unreadable=0,
             points4096_refused=0,
+            points4096_padded=0,
         )
         record.setdefault("candidates", [])
         for partial in partials.values():
@@ -238,6 +251,7 @@ def _build_into(
         "skipped": skipped,
         "images_unreadable": sum("image_detail" in k for k in keyframes),
         "points4096_refused": sum("points4096_detail" in k for k in keyframes),
+        "points4096_padded": sum("points4096_padded" in k for k in keyframes),
     }
 
 

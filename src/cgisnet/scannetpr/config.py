@@ -56,7 +56,9 @@ class BuildConfig:
     MinkLoc3D generator (`scannetpr.baseline_clouds.authors_points4096`: depth box crop of the
     reconstruction, no sphere, adaptive grid, a uniform random 4,096 seeded by the keyframe id;
     camera frame, not zero-meaned, not scaled) as `points4096/<scan>/<frame:06d>.ply`. A keyframe
-    whose box holds fewer than 4,096 points keeps its cloud and place and gets none (counted)."""
+    whose box holds fewer than 4,096 points gets its points padded to 4,096 with seeded duplicates
+    (`points4096_padded`, counted; the authors dropped such frames, we keep the same keyframes for
+    every method); only one with no point in its box gets none (counted)."""
     points8192: bool = True
     """Also make each keyframe's 8,192-point RGB cloud by indoor DH3D's rule
     (`scannetpr.baseline_clouds.dh3d_points8192`: the keyframe cloud cut to the 8,192 points

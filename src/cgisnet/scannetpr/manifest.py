@@ -36,7 +36,8 @@ def scan_keyframes(scan: str, record: dict) -> ScanKeyframes:
 def summarise(splits: dict[str, list[str]], records: dict[str, dict], evals: dict[str, dict]):
     """Counts per split, frames skipped per reason, scans failed with their reasons, and what was
     read but not used: labels that map to nothing, scans left unlabelled, NaN vertices, keyframe
-    colour images that could not be read, keyframes refused a 4,096-point cloud."""
+    colour images that could not be read, keyframes refused a 4,096-point cloud; and the
+    keyframes whose 4,096-point cloud is padded with duplicates."""
     per_split = {}
     skipped: dict[str, int] = {}
     failed = {}
@@ -65,9 +66,9 @@ def summarise(splits: dict[str, list[str]], records: dict[str, dict], evals: dic
 def _unused_input(records: dict[str, dict]) -> dict:
     """Per scan: labelled points whose label maps to nothing, why a scan with annotation files is
     unlabelled, vertices dropped for NaN coordinates, keyframes kept without their unreadable
-    colour image, keyframes without a 4,096-point cloud (too few points in the depth box; only
-    the scans that have any)."""
-    unmapped, unlabelled, nonfinite, images, refused = {}, {}, {}, {}, {}
+    colour image, keyframes without a 4,096-point cloud (no point in the depth box), keyframes
+    whose 4,096-point cloud is padded (fewer than 4,096 points); only the scans that have any."""
+    unmapped, unlabelled, nonfinite, images, refused, padded = {}, {}, {}, {}, {}, {}
     for s, rec in records.items():
         labels = rec.get("labels") or {}
         if labels.get("unmapped_points"):
@@ -80,6 +81,8 @@ def _unused_input(records: dict[str, dict]) -> dict:
             images[s] = rec["images_unreadable"]
         if rec.get("points4096_refused"):
             refused[s] = rec["points4096_refused"]
+        if rec.get("points4096_padded"):
+            padded[s] = rec["points4096_padded"]
     return {
         "unmapped_label_points": sum(v["unmapped_points"] for v in unmapped.values()),
         "labels_unmapped": unmapped,
@@ -87,6 +90,7 @@ def _unused_input(records: dict[str, dict]) -> dict:
         "nonfinite_vertices": nonfinite,
         "images_unreadable": images,
         "points4096_refused": refused,
+        "points4096_padded": padded,
     }
 
 
@@ -193,6 +197,7 @@ def finish_build(
                 "skipped": records[s].get("skipped", {}),
                 "images_unreadable": records[s].get("images_unreadable", 0),
                 "points4096_refused": records[s].get("points4096_refused", 0),
+                "points4096_padded": records[s].get("points4096_padded", 0),
                 "record": layout.scan_record_rel(s),
             }
             for split, scans in splits.items()

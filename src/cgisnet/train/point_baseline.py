@@ -11,9 +11,11 @@ N negatives, the other negative) are stacked member by member — every member i
 [PNV] feeds its batch, so BatchNorm sees all T·(P+N+2) clouds — through the network in training
 mode, and the lazy quadruplet loss on squared L2 (`losses.quadruplet_squared`) is averaged over
 the queries — or a method's own `step_loss` is taken (MinkLoc3D: a batch-hard triplet over every
-member, masks from the build's ground truth). Inputs are the evaluation input of each keyframe
-(its deterministic point subset) or, with `train_variation`, a fresh draw per load, a pure
-function of (tuple seed, epoch, step).
+member, masks from the build's ground truth). Training loads what the method's describer reads
+(`PointMethod.reads`: the keyframe clouds, or the builder's 4,096- / 8,192-point clouds), so a
+network is trained on the input it is evaluated on. Inputs are the evaluation input of each
+keyframe (its deterministic point subset) or, with `train_variation`, a fresh draw per load, a
+pure function of (tuple seed, epoch, step).
 Validation: Recall@1/2/3 on the val split by `cgisnet evaluate`'s protocol, every epoch and
 before training (epoch 0). Not distributed (one process; a GPU is the way to go faster).
 """
@@ -22,7 +24,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,10 +36,13 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 from cgisnet.data.tuples import TupleConfig
-from cgisnet.io.cloud import read_cloud_ply
+from cgisnet.io.cloud import Cloud, read_cloud_ply
 from cgisnet.io.errors import ConfigError
+from cgisnet.io.layout import POINT_KINDS
+from cgisnet.io.manifest import Manifest
 from cgisnet.losses.quadruplet_squared import POSITIVE_CHOICES, lazy_quadruplet_squared_loss
-from cgisnet.retrieval.describe import describe_keyframes
+from cgisnet.retrieval.describe import describe_keyframes, read_points_ply
+from cgisnet.retrieval.describer import describer_input
 from cgisnet.retrieval.evaluate import evaluate_descriptors
 from cgisnet.train.loop import run_training
 from cgisnet.train.place import VAL_PROTOCOL
@@ -109,6 +114,19 @@ class PointTrainingConfig:
                              f"{self.max_tuples_per_epoch}")  # fmt: skip
 
 
+INPUT_NAMES = {
+    "clouds": "keyframe clouds",
+    "points4096": "4,096-point clouds",
+    "points8192": "8,192-point clouds",
+}
+"""What a point method may read (`PointMethod.reads`), as provenance names it."""
+
+
+def reads_clouds(model_cfg: Any) -> str:
+    """`PointMethod.reads` of a method that always reads the keyframe clouds."""
+    return "clouds"
+
+
 @dataclass(frozen=True)
 class PointMethod:
     """What the task needs of one point baseline (`model_cfg` is the config's `model` section)."""
@@ -136,6 +154,10 @@ class PointMethod:
     `sampler` (`data.tuples.TupleSampler`) knowing every keyframe's positives, negatives and
     scene; the metrics average the per-item losses and count the non-zero ones. None: the lazy
     quadruplet of each tuple (`tuple_losses`; objective = their mean)."""
+    reads: Callable[[Any], str] = reads_clouds
+    """(model_cfg) → what its describer reads, which training loads too (`INPUT_NAMES`):
+    "clouds" (`Manifest.cloud_path`) or "points4096" / "points8192" (`Manifest.points_path`,
+    read by `retrieval.describe.read_points_ply`)."""
 
 
 def train_point_baseline(
@@ -160,18 +182,34 @@ def tuple_losses(
     )  # fmt: skip
 
 
+def training_inputs(
+    manifest: Manifest, keys: Sequence[str], reads: str
+) -> tuple[dict[str, Path], Callable[[Path], Cloud]]:
+    """({key: file}, reader) of what training loads for `keys` when the method reads `reads`:
+    the keyframe clouds (`read_cloud_ply`) or the builder's `reads` clouds (`read_points_ply`,
+    the describe loop's reader). A keyframe without such a cloud is the InputError of
+    `Manifest.points_path`, saying why (e.g. a build made with the kind switched off)."""
+    if reads not in INPUT_NAMES:
+        raise ConfigError(f"a point method reads one of {tuple(INPUT_NAMES)}, got {reads!r}")
+    by_id = {kf.id: kf for kf in manifest.keyframes}
+    if reads in POINT_KINDS:
+        return {k: manifest.points_path(by_id[k], reads) for k in keys}, read_points_ply
+    return {k: manifest.cloud_path(by_id[k]) for k in keys}, read_cloud_ply
+
+
 class _StepInputs(Dataset):
     """The stacked (M, N, C) input of each step's (key, draw) members (in DataLoader workers)."""
 
-    def __init__(self, steps, paths, prepare, model_cfg) -> None:
-        self.steps, self.paths, self.prepare, self.model_cfg = steps, paths, prepare, model_cfg
+    def __init__(self, steps, paths, read, prepare, model_cfg) -> None:
+        self.steps, self.paths, self.read = steps, paths, read
+        self.prepare, self.model_cfg = prepare, model_cfg
 
     def __len__(self) -> int:
         return len(self.steps)
 
     def __getitem__(self, i: int) -> torch.Tensor:
         return torch.from_numpy(np.stack([
-            self.prepare(self.model_cfg, read_cloud_ply(self.paths[k]), k, d)
+            self.prepare(self.model_cfg, self.read(self.paths[k]), k, d)
             for k, d in self.steps[i]
         ]))  # fmt: skip
 
@@ -196,6 +234,13 @@ class PointBaselineTask:
         self.device = device
         self.data = open_place_data(self.dataset, train)  # reads .tuples and .val_split only
         self.net = self.method.build_network(cfg.model, cfg.loop.seed).to(device)
+        self.reads = self.method.reads(cfg.model)
+        described = describer_input(self.describer())
+        if described != self.reads:  # training must see what evaluation will hand the net
+            raise ConfigError(f"{self.name}: the describer reads {described!r} but the method "
+                              f"says it reads {self.reads!r}")  # fmt: skip
+        self.paths, self.read = training_inputs(self.data.manifest, list(self.data.paths),
+                                                self.reads)  # fmt: skip
         opt = train.optimiser
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=opt.lr,
                                           weight_decay=opt.weight_decay)  # fmt: skip
@@ -221,7 +266,7 @@ class PointBaselineTask:
 
     def step_batches(self, inputs: list[list[tuple[str, int | None]]]) -> DataLoader:
         """Per step, the stacked (M, N, C) input of its members (prepared in DataLoader workers)."""
-        dataset = _StepInputs(inputs, self.data.paths, self.method.prepare, self.cfg.model)
+        dataset = _StepInputs(inputs, self.paths, self.read, self.method.prepare, self.cfg.model)
         return DataLoader(dataset, batch_size=None, shuffle=False,
                           num_workers=self.cfg.loop.num_workers)  # fmt: skip
 
@@ -268,7 +313,8 @@ class PointBaselineTask:
             per_epoch = min(per_epoch, train.max_tuples_per_epoch)
         return (
             f"trained by `cgisnet train-point --method {self.method.key}` on "
-            f"{self.data.manifest.dataset_id} (split train) for {self.trained_epochs} epoch(s) "
+            f"{self.data.manifest.dataset_id} (split train, its {INPUT_NAMES[self.reads]}) for "
+            f"{self.trained_epochs} epoch(s) "
             f"× {per_epoch} tuples ({t.num_positives}+{t.num_negatives}+1, "
             f"{train.queries_per_step} per step), Adam lr {train.optimiser.lr:g}, {init}"
         )
@@ -314,7 +360,7 @@ class PointBaselineTask:
         """Nothing beyond the config comparison: the checkpoint holds the whole network."""
 
     def run_info(self) -> dict[str, Any]:
-        return {"stage": "point", "point_method": self.method.key,
+        return {"stage": "point", "point_method": self.method.key, "reads": self.reads,
                 "dataset": str(self.dataset.resolve()),
                 "dataset_id": self.data.manifest.dataset_id}  # fmt: skip
 

@@ -7,10 +7,15 @@ detection head. Upstream DH3D instead freezes a backbone trained first by its lo
 
 | preset | what it is |
 |---|---|
-| `paper` | FD-SLAM's global stage (§5.2) on ScanNetPR: 8,192 points xyz + rgb, 1 query × (2 pos + 4 neg + 1 other) per step, best positive, margins 0.5/0.2 on squared L2, Adam lr 1e-4 × 0.9 per epoch (the fork: per 20k steps), weight decay 1e-5, 10 epochs, a fresh resampling + Jitter (σ 0.01, clip 0.1) per load, no rotation. Needs a GPU. |
+| `paper` | FD-SLAM's global stage (§5.2) on ScanNetPR: the builder's 8,192-point clouds (`reads = points8192`), xyz + rgb, 1 query × (2 pos + 4 neg + 1 other) per step, best positive, margins 0.5/0.2 on squared L2, Adam lr 1e-4 × 0.9 per epoch (the fork: per 20k steps), weight decay 1e-5, 10 epochs, a fresh resampling + Jitter (σ 0.01, clip 0.1) per load, no rotation. Needs a GPU. |
 | `rotate_3d` | `paper` plus the uniform random 3-D rotation the fork's config names (`Rotate3D`) but its code never applied. |
-| `demo` | a CPU-size run on the synthetic world: 1,024 points (FPS 128), 32 tuples × 2 epochs. |
-| `tiny` | tests: 256 points (FPS 32), narrow widths (16-d features, 4 clusters, 16-d output), 2 + 4 + 1, lr 1e-3. |
+| `demo` | a CPU-size run on the synthetic world: the keyframe clouds (`reads = clouds`) cut to 1,024 points (FPS 128), 32 tuples × 2 epochs. |
+| `tiny` | tests: the keyframe clouds, 256 points (FPS 32), narrow widths (16-d features, 4 clusters, 16-d output), 2 + 4 + 1, lr 1e-3. |
+
+Training loads what the describer reads (`model.network.reads`), so a net is trained on its
+evaluation input; DH3D's resampling rule (`dh3d_points`) applies to either (an 8,192-point cloud
+is taken whole at 8,192 points). The smaller presets read the keyframe clouds: the 1,024 (256)
+nearest the centroid of a padded 8,192-point cloud would include its duplicates.
 
 Augmentation (training loads only, `training.train_variation = true`): xyz + clip(σ·N(0, 1),
 ±clip) per point and axis, then (`rotation = "random_3d"`) one rotation R = Rz(a)·Ry(b)·Rx(c) with
@@ -126,6 +131,7 @@ def prepare_dh3d(
 
 _PAPER = IndoorDH3DTrainConfig(
     name="Indoor DH3D (paper)",
+    model=DH3DModelConfig(IndoorDH3DConfig(reads="points8192")),
     training=PointTrainingConfig(
         tuples=TupleConfig(num_positives=2, num_negatives=4),
         loss=QuadrupletConfig(margin=0.5, second_margin=0.2, positive="best"),
@@ -157,7 +163,8 @@ _TINY = replace(
 PRESETS: dict[str, IndoorDH3DTrainConfig] = {
     "paper": _PAPER,
     "rotate_3d": replace(_PAPER, name="Indoor DH3D (random 3-D rotations)",
-                         model=DH3DModelConfig(augment=DH3DAugmentConfig(rotation="random_3d"))),
+                         model=replace(_PAPER.model,
+                                       augment=DH3DAugmentConfig(rotation="random_3d"))),
     "demo": _DEMO,
     "tiny": _TINY,
 }  # fmt: skip
@@ -182,6 +189,10 @@ def _augment_settings(model: DH3DModelConfig) -> dict[str, Any]:
             "objective": "global only, end to end"}  # fmt: skip
 
 
+def _reads(model: DH3DModelConfig) -> str:
+    return model.network.reads
+
+
 INDOOR_DH3D_METHOD = PointMethod(
     key="dh3d",
     config_cls=IndoorDH3DTrainConfig,
@@ -191,5 +202,6 @@ INDOOR_DH3D_METHOD = PointMethod(
     prepare=prepare_dh3d,
     describer=_describer,
     checkpoint_fields=_checkpoint_fields,
+    reads=_reads,
 )
 """Indoor DH3D as `train-point --method dh3d` runs it."""

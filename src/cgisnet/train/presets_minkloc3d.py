@@ -18,8 +18,11 @@ no negative in the batch is no anchor. `training.loss` (the quadruplet's) is not
 |---|---|
 | `paper` | the authors' run: [ML1] `MinkFPN_GeM`, q 0.01 on the metric 4,096-point clouds, Adam lr 1e-5, weight decay 1e-3, 40 epochs, 8 tuples (1 + 1 + 1) per step = 8 positive pairs ([ML1]'s first batch of 16) + 16 negatives, [ML1]'s aug_mode 1. GPU only. |
 | `metric` | `paper` with q 0.04 m (a step that suits metric indoor clouds, §4.4) and [ML1]'s lr 1e-3. |
-| `demo` | `metric` at CPU size on the synthetic world: keyframe clouds, 4 tuples per step, 32 tuples × 2 epochs. |
-| `tiny` | tests: 256 points, q 0.1, planes 8, 16, 16, 16-d output, 2 tuples (2 + 2 + 1) per step, lr 1e-3. |
+| `demo` | `metric` at CPU size on the synthetic world: keyframe clouds (`reads = clouds`), 4 tuples per step, 32 tuples × 2 epochs. |
+| `tiny` | tests: keyframe clouds, 256 points, q 0.1, planes 8, 16, 16, 16-d output, 2 tuples (2 + 2 + 1) per step, lr 1e-3. |
+
+Training loads what the describer reads (`model.network.reads`: `paper` and `metric` the
+4,096-point clouds), so a net is trained on its evaluation input.
 
 Not available in the generic task (stated in docs): [ML1]'s MultiStepLR (× 0.1 at epoch 30; the
 rate here is constant) and its batch expansion (16 → 256 when fewer than 70 % of the triplets
@@ -163,6 +166,10 @@ def _checkpoint_fields(net, model, name, provenance, settings) -> dict[str, Any]
     return minkloc3d_checkpoint_fields(net, name, provenance, _settings(model, settings))
 
 
+def _reads(model: MinkLoc3DModelConfig) -> str:
+    return model.network.reads
+
+
 MINKLOC3D_METHOD = PointMethod(
     key="minkloc3d",
     config_cls=MinkLoc3DTrainConfig,
@@ -173,5 +180,6 @@ MINKLOC3D_METHOD = PointMethod(
     describer=_describer,
     checkpoint_fields=_checkpoint_fields,
     step_loss=minkloc3d_step_loss,
+    reads=_reads,
 )
 """MinkLoc3D as `train-point --method minkloc3d` runs it."""

@@ -2,11 +2,14 @@
 
 | preset | what it is |
 |---|---|
-| `paper` | [PNV] as CGiS ran it (BASELINES.md §3.2–3.3): 4,096 points, un-meaned camera frame (the authors' loader did not normalise), 2 queries × (2 pos + 18 neg + 1 other) per step, hardest positive, margins 0.5/0.2, Adam lr 1e-5 (the effective rate, §3.3 DERIVED), 20 epochs. Needs a GPU. |
+| `paper` | [PNV] as CGiS ran it (BASELINES.md §3.1–3.3): the builder's copy of the authors' 4,096-point clouds (`reads = points4096`), as stored (`normalise = none`: un-meaned camera frame, the authors' loader did not normalise), 2 queries × (2 pos + 18 neg + 1 other) per step, hardest positive, margins 0.5/0.2, Adam lr 1e-5 (the effective rate, §3.3 DERIVED), 20 epochs. Needs a GPU. |
 | `cgis_tuples` | `paper` with the CGiS sampler's 2 + 6 + 1 tuples. |
 | `oxford_norm` | `paper` with the Oxford-style input (zero-mean, scaled into [−1, 1]). |
-| `demo` | a CPU-size run on the synthetic world: 1,024 points, 2 + 6 + 1, lr 1e-4, 64 tuples × 3 epochs. |
-| `tiny` | tests: 256 points, a narrow net (64-d features, 8 clusters, 32-d output), 2 + 4 + 1, lr 1e-3, 4 tuples × 3 epochs. |
+| `demo` | a CPU-size run on the synthetic world: the 4,096-point clouds cut to 1,024 points, 2 + 6 + 1, lr 1e-4, 64 tuples × 3 epochs. |
+| `tiny` | tests: the keyframe clouds (`reads = clouds`) with their centroid added back (`normalise = camera`: the same camera frame), 256 points, a narrow net (64-d features, 8 clusters, 32-d output), 2 + 4 + 1, lr 1e-3, 4 tuples × 3 epochs. |
+
+Training loads what the describer reads (`model.reads`), so a net is trained on its evaluation
+input.
 
 Not in any preset (stated in docs): [PNV]'s hard-negative mining from cached latent vectors after
 the first epochs (the negatives here are the sampler's random ones).
@@ -44,7 +47,7 @@ class PointNetVLADTrainConfig:
 
 _PAPER = PointNetVLADTrainConfig(
     name="PointNetVLAD (paper)",
-    model=PointNetVLADConfig(normalise="camera"),
+    model=PointNetVLADConfig(reads="points4096", normalise="none"),
     training=PointTrainingConfig(
         tuples=TupleConfig(num_positives=2, num_negatives=18),
         optimiser=PointAdamConfig(lr=1e-5),
@@ -67,7 +70,8 @@ _DEMO = replace(
 _TINY = replace(
     _DEMO,
     name="PointNetVLAD (tiny)",
-    model=replace(_PAPER.model, num_points=256, feature_dim=64, cluster_size=8, output_dim=32),
+    model=replace(_PAPER.model, reads="clouds", normalise="camera", num_points=256,
+                  feature_dim=64, cluster_size=8, output_dim=32),
     training=replace(_DEMO.training, tuples=TupleConfig(num_positives=2, num_negatives=4),
                      optimiser=PointAdamConfig(lr=1e-3), max_tuples_per_epoch=4),
     loop=LoopConfig(epochs=3),
@@ -92,6 +96,10 @@ def _checkpoint_fields(net, model_cfg, name, provenance, settings) -> dict:
     return pointnetvlad_checkpoint_fields(net, name, provenance, settings)
 
 
+def _reads(model_cfg: PointNetVLADConfig) -> str:
+    return model_cfg.reads
+
+
 POINTNETVLAD_METHOD = PointMethod(
     key="pointnetvlad",
     config_cls=PointNetVLADTrainConfig,
@@ -101,5 +109,6 @@ POINTNETVLAD_METHOD = PointMethod(
     prepare=prepare_points,
     describer=_describer,
     checkpoint_fields=_checkpoint_fields,
+    reads=_reads,
 )
 """PointNetVLAD as `train-point --method pointnetvlad` runs it."""
