@@ -159,7 +159,10 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         elif not cfg.scans.is_dir():
             raise ConfigError(f"--scans {cfg.scans}: not a folder")
     with steps("ScanNetPR build"):
-        report = run_build(world, build, BUILD_PRESETS[cfg.crop], workers=cfg.workers)
+        # The point baselines' clouds only when a method reads them (none of the pipeline's
+        # yet): they add ~40 % to the per-scan step. `cgisnet build` makes them by default.
+        build_cfg = replace(BUILD_PRESETS[cfg.crop], points4096=False, points8192=False)
+        report = run_build(world, build, build_cfg, workers=cfg.workers)
         log.info("%s", format_summary(report, build))
     checkpoints = _train(cfg, build, runs, steps)
     if cfg.sift_bow_preset is not None:

@@ -34,6 +34,9 @@ from cgisnet.retrieval.results import read_results
         ("NetVLAD (VGG16-HED, 256-d, lazy quadruplet)", "netvlad"),
         ("NetVLAD (VGG16-HED, 32768-d, triplet)", "netvlad_triplet"),
         ("NetVLAD", "netvlad"),
+        ("CGiS-Net (demo)", "cgisnet"),
+        ("CGiS-Net (demo, w/o semantics)", "cgisnet_no_semantics"),
+        ("CGiS-Net (bench, w/o colour)", "cgisnet_no_colour"),
         ("my_new_method", None),
     ],
 )

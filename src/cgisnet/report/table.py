@@ -93,12 +93,13 @@ def paper_key(method: str) -> str | None:
     keys = {row.key for row in REFERENCE_ROWS}
     if name in keys:
         return name
-    suffix = re.sub(r"^(cgis_?net_?)", "", name)
-    suffix = re.sub(r"^w_o_", "wo_", suffix)
+    cgis = re.match(r"^cgis_?net", name) is not None
+    suffix = re.sub(r"^(cgis_?net_?)", "", name).replace("w_o_", "wo_")
     for ablation, spellings in _ABLATIONS.items():
-        if suffix in spellings:
+        # bare ("no_semantics") or after a preset's name ("CGiS-Net (demo, w/o semantics)")
+        if any(suffix == sp or (cgis and suffix.endswith(f"_{sp}")) for sp in spellings):
             return f"cgisnet_{ablation}"
-    return None
+    return "cgisnet" if cgis else None  # CGiS-Net under any preset, e.g. "CGiS-Net (demo)"
 
 
 def _pct(value: float | None) -> str:
