@@ -37,12 +37,13 @@ def test_pipeline_on_given_scans_writes_results_doc_and_is_idempotent(tmp_path, 
     cfg = PipelineConfig(out=tmp_path / "bench", scans=world, workers=1, device="cpu",
                          stage1_preset="tiny", stage2_preset="tiny",
                          no_semantics_preset="tiny_no_semantics", sift_bow_preset="tiny",
+                         point_baselines=("pointnetvlad:tiny",),
                          splits=("test", "train"),
                          results_md=tmp_path / "docs" / "results.md", title="bench")  # fmt: skip
     first = run_pipeline(cfg)
     assert not (cfg.out / "world").exists()  # the given scans were used, nothing generated
     assert set(first["results"]) == {"test", "train"}
-    methods = {"cgisnet", "no_semantics", "sift_bow", "histogram", "random"}
+    methods = {"cgisnet", "no_semantics", "sift_bow", "pointnetvlad", "histogram", "random"}
     assert set(first["results"]["train"]) == methods
     doc = cfg.results_md.read_text()
     for heading in ("### test split", "### train split", "## Why top-1 retrievals failed",
@@ -52,7 +53,8 @@ def test_pipeline_on_given_scans_writes_results_doc_and_is_idempotent(tmp_path, 
     assert (tmp_path / "docs" / "images" / "bench_curves.png").read_bytes()[:4] == b"\x89PNG"
     recalls = {m: read_results(p)["recall_at_k"] for m, p in first["results"]["train"].items()}
     vocabulary_mtime = (cfg.out / "runs" / "sift_bow" / "vocabulary.npz").stat().st_mtime_ns
-    assert "SIFT + BoW" in (cfg.out / "report" / "report.md").read_text()
+    report = (cfg.out / "report" / "report.md").read_text()
+    assert "SIFT + BoW" in report and "PointNetVLAD (ours:" in report
     second = run_pipeline(cfg)  # every step finds its output and reuses it
     again = {m: read_results(p)["recall_at_k"] for m, p in second["results"]["train"].items()}
     assert again == recalls
@@ -68,3 +70,7 @@ def test_pipeline_refuses_unknown_presets_and_missing_scans(tmp_path):
         run_pipeline(PipelineConfig(out=tmp_path, stage2_preset="nope"))
     with pytest.raises(ConfigError, match="not a folder"):
         run_pipeline(PipelineConfig(out=tmp_path, scans=tmp_path / "missing"))
+    with pytest.raises(ConfigError, match="unknown method 'pointnet'"):
+        run_pipeline(PipelineConfig(out=tmp_path, point_baselines=("pointnet:demo",)))
+    with pytest.raises(ConfigError, match="unknown pointnetvlad preset 'huge'"):
+        run_pipeline(PipelineConfig(out=tmp_path, point_baselines=("pointnetvlad:huge",)))

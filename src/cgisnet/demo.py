@@ -40,6 +40,10 @@ def add_pipeline_arguments(parser: argparse.ArgumentParser, d: PipelineConfig) -
         default=d.sift_bow_preset,
         help="vocabulary preset of the SIFT + BoW baseline ('none' to skip)",
     )
+    parser.add_argument(
+        "--point-baselines", nargs="*", default=list(d.point_baselines), metavar="METHOD:PRESET",
+        help="point-cloud baselines to train and evaluate too, e.g. pointnetvlad:demo",
+    )  # fmt: skip
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,6 +58,7 @@ def pipeline_config(args: argparse.Namespace, base: PipelineConfig) -> PipelineC
     for optional in ("no_semantics_preset", "sift_bow_preset"):
         if str(values[optional]).lower() == "none":
             values[optional] = None
+    values["point_baselines"] = tuple(args.point_baselines)
     return replace(base, **values)
 
 

@@ -10,6 +10,7 @@ started again completes the job with the same result:
 3. `train-segmentation`  stage 1 (and a second stage 1 without colour when an ablation needs one)
 4. `train-place`         stage 2: CGiS-Net, "w/o semantics" and any ablation presets
 5. `train-bow`           the SIFT + BoW baseline's vocabulary, learnt on the train split's images
+   `train-point`         the point-cloud baselines of `point_baselines` (e.g. PointNetVLAD)
 6. `evaluate`            the paper's protocol on each split in `splits` for every method, the
                          baselines and two references that need no learning (a histogram,
                          random descriptors)
@@ -60,6 +61,9 @@ class PipelineConfig:
     sift_bow_preset: str | None = "demo"
     """Vocabulary preset of the SIFT + BoW baseline (`cgisnet train-bow --preset`), learnt on
     the train split's keyframe images; None leaves the baseline out."""
+    point_baselines: tuple[str, ...] = ()
+    """Point-cloud baselines to train and evaluate, as `method:preset` of `cgisnet train-point`
+    (e.g. "pointnetvlad:demo"); the build then also makes their input clouds."""
     ablations: tuple[str, ...] = ()
     """Further stage-2 presets (e.g. bench_no_colour); one without colour gets a stage 1 trained
     without colour."""
@@ -148,8 +152,9 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     out = cfg.out
     world = cfg.scans if cfg.scans is not None else out / "world"
     build = out / "scannetpr"
+    points = point_runs(cfg)
     steps = _Steps(cfg.title, 5 + len(runs) + len(cfg.splits) + bool(cfg.results_md)
-                   + bool(cfg.sift_bow_preset))  # fmt: skip
+                   + bool(cfg.sift_bow_preset) + len(points))  # fmt: skip
     start, start_cpu = time.perf_counter(), cpu_seconds()
     with steps("synthetic world" if cfg.scans is None else f"scans from {cfg.scans}"):
         if cfg.scans is None:
@@ -159,14 +164,16 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         elif not cfg.scans.is_dir():
             raise ConfigError(f"--scans {cfg.scans}: not a folder")
     with steps("ScanNetPR build"):
-        # The point baselines' clouds only when a method reads them (none of the pipeline's
-        # yet): they add ~40 % to the per-scan step. `cgisnet build` makes them by default.
-        build_cfg = replace(BUILD_PRESETS[cfg.crop], points4096=False, points8192=False)
+        # The point baselines' clouds only when a method of the run reads them: they add ~40 %
+        # to the per-scan step. `cgisnet build` makes them by default.
+        build_cfg = replace(BUILD_PRESETS[cfg.crop], points4096=bool(points),
+                            points8192=bool(points))  # fmt: skip
         report = run_build(world, build, build_cfg, workers=cfg.workers)
         log.info("%s", format_summary(report, build))
     checkpoints = _train(cfg, build, runs, steps)
     if cfg.sift_bow_preset is not None:
         checkpoints = {**_vocabulary(cfg, build, steps), **checkpoints}
+    checkpoints = {**_point_baselines(cfg, build, points, steps), **checkpoints}
     results = _evaluate(cfg, build, checkpoints, steps)
     with steps("report"):
         from cgisnet.report.cli import write_report
@@ -207,6 +214,38 @@ def _train(cfg: PipelineConfig, build: Path, runs: dict[str, str], steps: _Steps
             train_place(build, cfg.out / "runs" / method, place, first, cfg.device)
         checkpoints[method] = str(cfg.out / "runs" / method / "best.pt")
     return {**checkpoints, "histogram": "histogram", "random": "random"}
+
+
+def point_runs(cfg: PipelineConfig) -> dict[str, str]:
+    """Method → preset of each `point_baselines` entry, checked before any work."""
+    from cgisnet.train.cli_point import METHODS
+
+    runs = {}
+    for entry in cfg.point_baselines:
+        method, _, preset = entry.partition(":")
+        if method not in METHODS:
+            raise ConfigError(f"point baseline {entry!r}: unknown method {method!r}; choose "
+                              f"from {', '.join(sorted(METHODS))}")  # fmt: skip
+        preset = preset or METHODS[method].default_preset
+        _preset(METHODS[method].presets, preset, f"{method}")
+        runs[method] = preset
+    return runs
+
+
+def _point_baselines(cfg: PipelineConfig, build: Path, points: dict[str, str],
+                     steps: _Steps) -> dict[str, str]:  # fmt: skip
+    """Train each point baseline (resumed / kept like the stages); method → its best.pt."""
+    from cgisnet.train.cli_point import METHODS
+    from cgisnet.train.point_baseline import train_point_baseline
+
+    trained = {}
+    for method, preset in points.items():
+        with steps(f"{method} ({preset})"):
+            run = cfg.out / "runs" / method
+            train_point_baseline(METHODS[method], build, run, METHODS[method].presets[preset],
+                                 cfg.device, progress=False)  # fmt: skip
+        trained[method] = str(run / "best.pt")
+    return trained
 
 
 def _vocabulary(cfg: PipelineConfig, build: Path, steps: _Steps) -> dict[str, str]:
@@ -260,6 +299,9 @@ def _about(cfg: PipelineConfig, runs: dict[str, str], build: Path) -> list[str]:
             f" SIFT + BoW: vocabulary preset `{cfg.sift_bow_preset}` (`cgisnet train-bow`)."
             if cfg.sift_bow_preset
             else ""
+        )
+        + "".join(
+            f" {m}: preset `{p}` (`cgisnet train-point`)." for m, p in point_runs(cfg).items()
         ),
         f"- Device: {cfg.device}. Splits evaluated: {', '.join(cfg.splits)}.",
     ]

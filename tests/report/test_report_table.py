@@ -37,6 +37,9 @@ from cgisnet.retrieval.results import read_results
         ("CGiS-Net (demo)", "cgisnet"),
         ("CGiS-Net (demo, w/o semantics)", "cgisnet_no_semantics"),
         ("CGiS-Net (bench, w/o colour)", "cgisnet_no_colour"),
+        ("PointNetVLAD (tiny)", "pointnetvlad"),
+        ("MinkLoc3D (demo)", "minkloc3d"),
+        ("Indoor DH3D (demo)", "indoor_dh3d"),
         ("my_new_method", None),
     ],
 )

@@ -93,6 +93,11 @@ def paper_key(method: str) -> str | None:
     keys = {row.key for row in REFERENCE_ROWS}
     if name in keys:
         return name
+    for key in sorted(
+        keys, key=len, reverse=True
+    ):  # a baseline under a preset: "PointNetVLAD (demo)"
+        if not key.startswith("cgisnet") and name.startswith(f"{key}_"):
+            return key
     cgis = re.match(r"^cgis_?net", name) is not None
     suffix = re.sub(r"^(cgis_?net_?)", "", name).replace("w_o_", "wo_")
     for ablation, spellings in _ABLATIONS.items():
