@@ -53,6 +53,28 @@ def tiny_build(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Pa
     return out
 
 
+TRAINABLE_SPLIT_OF = {
+    "scene0000_00": "train",
+    "scene0001_00": "train",
+    "scene0000_01": "val",
+    "scene0001_01": "val",
+}
+"""Rescans of two scenes moved into train and val, so train holds 3 scenes (the tuple sampler's
+other negative needs 3) and val has queries with rescans: `trainable_build`'s splits."""
+
+
+@pytest.fixture(scope="session")
+def trainable_build(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`tiny_world` built with `frame_step=10` and `TRAINABLE_SPLIT_OF`, once per session: the
+    build the training tests train on (`tiny_build`'s train split has one scene). Read-only."""
+    from cgisnet.scannetpr import BuildConfig, run_build
+
+    out = tmp_path_factory.mktemp("trainable_build")
+    run_build(tiny_world, out, BuildConfig(frame_step=10), split_of=TRAINABLE_SPLIT_OF,
+              progress=False)  # fmt: skip
+    return out
+
+
 class Processes:
     """Linux /proc queries for the kill -9 tests (psutil is not a dependency)."""
 

@@ -27,7 +27,6 @@ from cgisnet.models.dh3d import (
     indoor_dh3d_describer,
 )
 from cgisnet.retrieval.describe import describe_keyframes
-from cgisnet.scannetpr import BuildConfig, run_build
 from cgisnet.train.place_data import open_place_data
 from cgisnet.train.point_baseline import train_point_baseline
 from cgisnet.train.presets_dh3d import (
@@ -41,10 +40,6 @@ from cgisnet.train.presets_dh3d import (
 
 TINY = PRESETS["tiny"].model.network
 """256 points, FPS 32, 16-d features, 4 clusters, 16-d output."""
-# `tiny_build` has one scene per split; the sampler needs 3 training scenes (cross-scene
-# negatives + the other negative): rescans of two scenes go to val, as test_train_point.py.
-SPLIT_OF = {"scene0000_00": "train", "scene0001_00": "train",
-            "scene0000_01": "val", "scene0001_01": "val"}  # fmt: skip
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -238,10 +233,9 @@ def test_paper_preset_states_the_forks_settings() -> None:
 
 
 @pytest.fixture(scope="module")
-def build(tiny_world, tmp_path_factory):
-    out = tmp_path_factory.mktemp("dh3d_build")
-    run_build(tiny_world, out, BuildConfig(frame_step=10), split_of=SPLIT_OF, progress=False)
-    return out
+def build(trainable_build):
+    """The shared trainable tiny build (tests/conftest.py)."""
+    return trainable_build
 
 
 def fixed_tuple_loss(net, build, cfg) -> float:

@@ -18,20 +18,12 @@ from cgisnet.io.manifest import Manifest
 from cgisnet.models.checkpoint import load_checkpoint
 from cgisnet.models.minkloc3d import MINKLOC3D_KIND, minkloc3d_describer
 from cgisnet.retrieval.describe import describe_keyframes
-from cgisnet.scannetpr import BuildConfig, run_build
 from cgisnet.train import cli_point
 from cgisnet.train.minkloc3d_augment import MinkLoc3DAugmentConfig, augment_points
 from cgisnet.train.point_baseline import PointBaselineTask, train_point_baseline
 from cgisnet.train.presets_minkloc3d import MINKLOC3D_METHOD, PRESETS, batch_masks
 from cgisnet.train.runtime import Distributed
 
-# As tests/train/test_train_point.py: the sampler needs 3 scenes in the training split.
-SPLIT_OF = {
-    "scene0000_00": "train",
-    "scene0001_00": "train",
-    "scene0000_01": "val",
-    "scene0001_01": "val",
-}
 TINY = PRESETS["tiny"]
 
 
@@ -44,10 +36,9 @@ def one_thread():
 
 
 @pytest.fixture(scope="module")
-def build(tiny_world, tmp_path_factory):
-    out = tmp_path_factory.mktemp("minkloc_build")
-    run_build(tiny_world, out, BuildConfig(frame_step=10), split_of=SPLIT_OF, progress=False)
-    return out
+def build(trainable_build):
+    """The shared trainable tiny build (tests/conftest.py)."""
+    return trainable_build
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,6 @@ from cgisnet.models.checkpoint import config_dict, load_checkpoint, save_checkpo
 from cgisnet.models.describer import PlaceDescriber, load_place_describer
 from cgisnet.models.place_head import PlaceHeadConfig
 from cgisnet.retrieval.describe import describe_keyframes
-from cgisnet.scannetpr import BuildConfig, run_build
 from cgisnet.train.feature_cache import (
     FP16_DESCRIPTOR_TOLERANCE,
     FeatureCache,
@@ -31,13 +30,6 @@ from cgisnet.train.place import train_place, tuple_loss
 from cgisnet.train.place_data import CachedHead, build_network, open_place_data
 from cgisnet.train.presets_place import PRESETS, CacheConfig
 
-# Rescans of every scene in train and val, so the train split has 3 scenes (n* needs 3).
-SPLIT_OF = {
-    "scene0000_00": "train",
-    "scene0001_00": "train",
-    "scene0000_01": "val",
-    "scene0001_01": "val",
-}
 TINY = replace(
     PRESETS["demo"],
     name="tiny",
@@ -71,10 +63,9 @@ def one_thread():
 
 
 @pytest.fixture(scope="module")
-def build(tiny_world, tmp_path_factory):
-    out = tmp_path_factory.mktemp("place_build")
-    run_build(tiny_world, out, BuildConfig(frame_step=10), split_of=SPLIT_OF, progress=False)
-    return out
+def build(trainable_build):
+    """The shared trainable tiny build (tests/conftest.py)."""
+    return trainable_build
 
 
 @pytest.fixture(scope="module")

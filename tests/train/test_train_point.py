@@ -19,21 +19,10 @@ from cgisnet.io.ply import read_ply
 from cgisnet.models.checkpoint import load_checkpoint
 from cgisnet.models.pointnetvlad import POINTNETVLAD_KIND, pointnetvlad_describer, prepare_points
 from cgisnet.retrieval.describe import describe_keyframes, read_points_ply
-from cgisnet.scannetpr import BuildConfig, run_build
 from cgisnet.train import cli_point
 from cgisnet.train.point_baseline import PointBaselineTask, train_point_baseline, tuple_losses
 from cgisnet.train.presets_point import POINTNETVLAD_METHOD, PRESETS
 from cgisnet.train.runtime import Distributed
-
-# `tiny_build` has one scene per split, and the sampler needs 3 scenes in the training split
-# (negatives from other scenes + the other negative): rescans of two scenes go to val instead,
-# as in test_train_place.py.
-SPLIT_OF = {
-    "scene0000_00": "train",
-    "scene0001_00": "train",
-    "scene0000_01": "val",
-    "scene0001_01": "val",
-}
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -45,10 +34,9 @@ def one_thread():
 
 
 @pytest.fixture(scope="module")
-def build(tiny_world, tmp_path_factory):
-    out = tmp_path_factory.mktemp("point_build")
-    run_build(tiny_world, out, BuildConfig(frame_step=10), split_of=SPLIT_OF, progress=False)
-    return out
+def build(trainable_build):
+    """The shared trainable tiny build (tests/conftest.py)."""
+    return trainable_build
 
 
 @pytest.fixture(scope="module")

@@ -52,6 +52,7 @@ from cgisnet.models.dh3d_layers import (
     three_nn,
 )
 from cgisnet.models.netvlad_loupe import NetVLADLoupe
+from cgisnet.models.point_describe import describe_point_clouds
 
 DH3D_KIND = "cgisnet.indoor_dh3d/1"
 """The `kind` of an Indoor DH3D checkpoint."""
@@ -315,28 +316,13 @@ class IndoorDH3DDescriber:
     def dim(self) -> int:
         return self.net.dim
 
-    @torch.no_grad()
     def describe(self, clouds: Sequence[Cloud], keys: Sequence[str] | None = None) -> np.ndarray:
         """(B, dim) float32 unit rows; eval mode (BatchNorm's running statistics), so a
-        descriptor depends on neither its batch-mates nor its clouds' point order."""
-        keys = [None] * len(clouds) if keys is None else list(keys)
-        if len(keys) != len(clouds):
-            raise ValueError(f"{len(clouds)} clouds but {len(keys)} keys")
-        was_training = self.net.training
-        self.net.eval()
-        device = next(self.net.parameters()).device
-        out = []
-        try:
-            for start in range(0, len(clouds), self.batch_size):
-                part = zip(clouds[start : start + self.batch_size],
-                           keys[start : start + self.batch_size], strict=True)  # fmt: skip
-                batch = np.stack([dh3d_points(c, k, self.net.cfg) for c, k in part])
-                out.append(self.net(torch.from_numpy(batch).to(device)).float().cpu().numpy())
-        finally:
-            self.net.train(was_training)
-        if not out:
-            return np.zeros((0, self.dim), np.float32)
-        return np.ascontiguousarray(np.concatenate(out), dtype=np.float32)
+        descriptor depends on neither its batch-mates nor its clouds' point order (the net ends
+        in an L2 of its own)."""
+        return describe_point_clouds(self.net, clouds, keys,
+                                     lambda c, k: dh3d_points(c, k, self.net.cfg), self.dim,
+                                     self.batch_size, l2_normalise=False)  # fmt: skip
 
     def config(self) -> dict[str, Any]:
         cfg = self.net.cfg

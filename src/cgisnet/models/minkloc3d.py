@@ -27,7 +27,6 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from cgisnet.data.inputs import (
     canonicalise,
@@ -41,6 +40,7 @@ from cgisnet.io.cloud import Cloud
 from cgisnet.io.config import config_from_dict, config_to_dict
 from cgisnet.io.errors import ConfigError, FormatError
 from cgisnet.models.minkloc3d_net import MinkFPNGeM
+from cgisnet.models.point_describe import describe_point_clouds
 
 MINKLOC3D_KIND = "cgisnet.minkloc3d/1"
 """The `kind` of a MinkLoc3D checkpoint (`cgisnet train-point --method minkloc3d`)."""
@@ -157,28 +157,11 @@ class MinkLoc3DDescriber:
     def dim(self) -> int:
         return self.cfg.output_dim
 
-    @torch.no_grad()
     def describe(self, clouds: Sequence[Cloud], keys: Sequence[str] | None = None) -> np.ndarray:
         """Eval mode: independent of batching and of point order (quantisation is)."""
-        keys = [None] * len(clouds) if keys is None else list(keys)
-        if len(keys) != len(clouds):
-            raise ValueError(f"{len(clouds)} clouds but {len(keys)} keys")
-        was_training = self.net.training
-        self.net.eval()
-        device = next(self.net.parameters()).device
-        out = []
-        try:
-            for start in range(0, len(clouds), self.batch_size):
-                part = zip(clouds[start : start + self.batch_size],
-                           keys[start : start + self.batch_size], strict=True)  # fmt: skip
-                x = np.stack([fixed_points(self.cfg, c, k) for c, k in part])
-                desc = self.net(torch.from_numpy(x).to(device))
-                out.append(F.normalize(desc, p=2, dim=1).float().cpu().numpy())
-        finally:
-            self.net.train(was_training)
-        if not out:
-            return np.zeros((0, self.dim), np.float32)
-        return np.ascontiguousarray(np.concatenate(out), dtype=np.float32)
+        return describe_point_clouds(self.net, clouds, keys,
+                                     lambda c, k: fixed_points(self.cfg, c, k), self.dim,
+                                     self.batch_size)  # fmt: skip
 
     def config(self) -> dict:
         return {

@@ -43,6 +43,7 @@ from cgisnet.io.cloud import Cloud
 from cgisnet.io.config import config_from_dict, config_to_dict
 from cgisnet.io.errors import ConfigError, FormatError, InputError
 from cgisnet.models.netvlad_loupe import NetVLADLoupe
+from cgisnet.models.point_describe import describe_point_clouds
 
 POINTNETVLAD_KIND = "cgisnet.pointnetvlad/1"
 """The `kind` of a PointNetVLAD checkpoint (`cgisnet train-point --method pointnetvlad`)."""
@@ -284,28 +285,11 @@ class PointNetVLADDescriber:
     def dim(self) -> int:
         return self.cfg.output_dim
 
-    @torch.no_grad()
     def describe(self, clouds: Sequence[Cloud], keys: Sequence[str] | None = None) -> np.ndarray:
         """Eval mode (BatchNorm running statistics): independent of batching and point order."""
-        keys = [None] * len(clouds) if keys is None else list(keys)
-        if len(keys) != len(clouds):
-            raise ValueError(f"{len(clouds)} clouds but {len(keys)} keys")
-        was_training = self.net.training
-        self.net.eval()
-        device = next(self.net.parameters()).device
-        out = []
-        try:
-            for start in range(0, len(clouds), self.batch_size):
-                part = zip(clouds[start : start + self.batch_size],
-                           keys[start : start + self.batch_size], strict=True)  # fmt: skip
-                x = np.stack([prepare_points(self.cfg, c, k) for c, k in part])
-                desc = self.net(torch.from_numpy(x).to(device))
-                out.append(F.normalize(desc, p=2, dim=1).float().cpu().numpy())
-        finally:
-            self.net.train(was_training)
-        if not out:
-            return np.zeros((0, self.dim), np.float32)
-        return np.ascontiguousarray(np.concatenate(out), dtype=np.float32)
+        return describe_point_clouds(self.net, clouds, keys,
+                                     lambda c, k: prepare_points(self.cfg, c, k), self.dim,
+                                     self.batch_size)  # fmt: skip
 
     def config(self) -> dict:
         return {
