@@ -37,10 +37,13 @@ from cgisnet.data.inputs import (
     sample_of,
 )
 from cgisnet.io.cloud import Cloud
-from cgisnet.io.config import config_from_dict, config_to_dict
-from cgisnet.io.errors import ConfigError, FormatError
+from cgisnet.io.config import config_to_dict
 from cgisnet.models.minkloc3d_net import MinkFPNGeM
-from cgisnet.models.point_describe import describe_point_clouds
+from cgisnet.models.point_describe import (
+    describe_point_clouds,
+    network_from_state,
+    point_checkpoint_fields,
+)
 
 MINKLOC3D_KIND = "cgisnet.minkloc3d/1"
 """The `kind` of a MinkLoc3D checkpoint (`cgisnet train-point --method minkloc3d`)."""
@@ -179,9 +182,7 @@ def minkloc3d_checkpoint_fields(
     net: MinkFPNGeM, name: str, provenance: str, settings: dict[str, Any]
 ) -> dict[str, Any]:
     """What a checkpoint needs to rebuild the describer alone."""
-    return {"kind": MINKLOC3D_KIND, "method": name, "model": net.state_dict(),
-            "model_config": config_to_dict(net.cfg), "provenance": provenance,
-            "settings": dict(settings)}  # fmt: skip
+    return point_checkpoint_fields(MINKLOC3D_KIND, net, net.cfg, name, provenance, settings)
 
 
 def minkloc3d_describer(
@@ -189,24 +190,7 @@ def minkloc3d_describer(
 ) -> MinkLoc3DDescriber:
     """The describer of a loaded MinkLoc3D checkpoint (`load_checkpoint`), in eval mode on
     `device`; a field that is missing or does not fit is a FormatError naming `path`."""
-    if state.get("kind") != MINKLOC3D_KIND:
-        raise FormatError(path, "kind", f"a MinkLoc3D checkpoint {MINKLOC3D_KIND!r}",
-                          repr(state.get("kind")))  # fmt: skip
-    for field in ("model", "model_config", "method", "provenance", "settings"):
-        if field not in state:
-            raise FormatError(path, field, "a MinkLoc3D checkpoint field", "missing")
-    try:
-        cfg = config_from_dict(MinkLoc3DConfig, state["model_config"], "model_config")
-    except ConfigError as exc:
-        raise FormatError(path, "model_config", "a MinkLoc3DConfig", str(exc)) from exc
-    net = MinkFPNGeM(cfg)
-    try:
-        net.load_state_dict(state["model"])
-    except (RuntimeError, TypeError, AttributeError, ValueError) as exc:  # shape / key mismatch
-        raise FormatError(path, "model", "weights matching model_config", str(exc)[:300]) from exc
-    settings = state["settings"]
-    if not isinstance(settings, dict) or not isinstance(state["provenance"], str):
-        raise FormatError(path, "settings", "a dict of settings and a provenance string",
-                          f"{type(settings).__name__}, {type(state['provenance']).__name__}")  # fmt: skip
-    return MinkLoc3DDescriber(net.to(device).eval(), str(state["method"]), state["provenance"],
-                              settings)  # fmt: skip
+    net, name, provenance, settings = network_from_state(
+        state, path, MINKLOC3D_KIND, "MinkLoc3D", MinkLoc3DConfig, MinkFPNGeM
+    )
+    return MinkLoc3DDescriber(net.to(device).eval(), name, provenance, settings)

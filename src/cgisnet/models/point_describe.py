@@ -1,4 +1,4 @@
-"""The describe loop of the point baselines: clouds → fixed-size point arrays → network → rows.
+"""The describe loop and checkpoint fields of the point baselines (PointNetVLAD, MinkLoc3D, DH3D).
 
 PointNetVLAD, MinkLoc3D and Indoor DH3D each bring a cloud to their own fixed input (`prepare`:
 point count, normalisation, channels; seeded by the key) and then run the same loop: batches of
@@ -10,6 +10,8 @@ optionally L2-normalised (for nets without a final L2), the training flag restor
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -17,6 +19,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from cgisnet.io.cloud import Cloud
+from cgisnet.io.config import config_from_dict, config_to_dict
+from cgisnet.io.errors import ConfigError, FormatError
 
 Prepare = Callable[[Cloud, "str | None"], np.ndarray]
 """(cloud, key) → (N, C) float32 network input of one cloud."""
@@ -54,3 +58,40 @@ def describe_point_clouds(
     if not out:
         return np.zeros((0, dim), np.float32)
     return np.ascontiguousarray(np.concatenate(out), dtype=np.float32)
+
+
+def point_checkpoint_fields(
+    kind: str, net: nn.Module, cfg: Any, name: str, provenance: str, settings: dict[str, Any]
+) -> dict[str, Any]:
+    """What a point baseline's checkpoint holds to rebuild its describer alone."""
+    return {"kind": kind, "method": name, "model": net.state_dict(),
+            "model_config": config_to_dict(cfg), "provenance": provenance,
+            "settings": dict(settings)}  # fmt: skip
+
+
+def network_from_state(
+    state: dict[str, Any], path: str | Path, kind: str, label: str, config_cls: type,
+    build: Callable[[Any], nn.Module],
+) -> tuple[nn.Module, str, str, dict[str, Any]]:  # fmt: skip
+    """(network with its weights, method name, provenance, settings) of a checkpoint written
+    with `point_checkpoint_fields`; a field that is missing or does not fit is a FormatError
+    naming `path` (`label`: the method, as messages name it)."""
+    if state.get("kind") != kind:
+        raise FormatError(path, "kind", f"a {label} checkpoint {kind!r}", repr(state.get("kind")))
+    for field in ("model", "model_config", "method", "provenance", "settings"):
+        if field not in state:
+            raise FormatError(path, field, f"a {label} checkpoint field", "missing")
+    try:
+        cfg = config_from_dict(config_cls, state["model_config"], "model_config")
+    except ConfigError as exc:
+        raise FormatError(path, "model_config", f"a {config_cls.__name__}", str(exc)) from exc
+    net = build(cfg)
+    try:
+        net.load_state_dict(state["model"])
+    except (RuntimeError, TypeError, AttributeError, ValueError) as exc:  # shape / key mismatch
+        raise FormatError(path, "model", "weights matching model_config", str(exc)[:300]) from exc
+    settings = state["settings"]
+    if not isinstance(settings, dict) or not isinstance(state["provenance"], str):
+        raise FormatError(path, "settings", "a dict of settings and a provenance string",
+                          f"{type(settings).__name__}, {type(state['provenance']).__name__}")  # fmt: skip
+    return net, str(state["method"]), state["provenance"], settings

@@ -40,10 +40,14 @@ from cgisnet.data.inputs import (
     sample_of,
 )
 from cgisnet.io.cloud import Cloud
-from cgisnet.io.config import config_from_dict, config_to_dict
-from cgisnet.io.errors import ConfigError, FormatError, InputError
+from cgisnet.io.config import config_to_dict
+from cgisnet.io.errors import InputError
 from cgisnet.models.netvlad_loupe import NetVLADLoupe
-from cgisnet.models.point_describe import describe_point_clouds
+from cgisnet.models.point_describe import (
+    describe_point_clouds,
+    network_from_state,
+    point_checkpoint_fields,
+)
 
 POINTNETVLAD_KIND = "cgisnet.pointnetvlad/1"
 """The `kind` of a PointNetVLAD checkpoint (`cgisnet train-point --method pointnetvlad`)."""
@@ -305,9 +309,7 @@ def pointnetvlad_checkpoint_fields(
     net: PointNetVLAD, name: str, provenance: str, settings: dict[str, Any]
 ) -> dict[str, Any]:
     """What a checkpoint needs to rebuild the describer alone."""
-    return {"kind": POINTNETVLAD_KIND, "method": name, "model": net.state_dict(),
-            "model_config": config_to_dict(net.cfg), "provenance": provenance,
-            "settings": dict(settings)}  # fmt: skip
+    return point_checkpoint_fields(POINTNETVLAD_KIND, net, net.cfg, name, provenance, settings)
 
 
 def pointnetvlad_describer(
@@ -315,24 +317,7 @@ def pointnetvlad_describer(
 ) -> PointNetVLADDescriber:
     """The describer of a loaded PointNetVLAD checkpoint (`load_checkpoint`), in eval mode on
     `device`; a field that is missing or does not fit is a FormatError naming `path`."""
-    if state.get("kind") != POINTNETVLAD_KIND:
-        raise FormatError(path, "kind", f"a PointNetVLAD checkpoint {POINTNETVLAD_KIND!r}",
-                          repr(state.get("kind")))  # fmt: skip
-    for field in ("model", "model_config", "method", "provenance", "settings"):
-        if field not in state:
-            raise FormatError(path, field, "a PointNetVLAD checkpoint field", "missing")
-    try:
-        cfg = config_from_dict(PointNetVLADConfig, state["model_config"], "model_config")
-    except ConfigError as exc:
-        raise FormatError(path, "model_config", "a PointNetVLADConfig", str(exc)) from exc
-    net = PointNetVLAD(cfg)
-    try:
-        net.load_state_dict(state["model"])
-    except (RuntimeError, TypeError, AttributeError, ValueError) as exc:  # shape / key mismatch
-        raise FormatError(path, "model", "weights matching model_config", str(exc)[:300]) from exc
-    settings = state["settings"]
-    if not isinstance(settings, dict) or not isinstance(state["provenance"], str):
-        raise FormatError(path, "settings", "a dict of settings and a provenance string",
-                          f"{type(settings).__name__}, {type(state['provenance']).__name__}")  # fmt: skip
-    return PointNetVLADDescriber(net.to(device).eval(), str(state["method"]), state["provenance"],
-                                 settings)  # fmt: skip
+    net, name, provenance, settings = network_from_state(
+        state, path, POINTNETVLAD_KIND, "PointNetVLAD", PointNetVLADConfig, PointNetVLAD
+    )
+    return PointNetVLADDescriber(net.to(device).eval(), name, provenance, settings)
