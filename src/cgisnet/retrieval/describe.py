@@ -10,7 +10,9 @@ feature cache) is handed `None` per keyframe. The seconds reported count the des
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 from tqdm import tqdm
@@ -23,36 +25,38 @@ from cgisnet.io.manifest import Keyframe, Manifest
 from cgisnet.io.ply import read_ply, vertex_table
 from cgisnet.retrieval.describer import Describer, check_descriptors, describer_input
 
+T = TypeVar("T")
 
-def read_clouds(manifest: Manifest, keyframes: Sequence[Keyframe]) -> list[Cloud]:
-    """The PLYs of `keyframes`. A missing cloud is an error, not a skip: leaving a keyframe out
-    would change the database and the queries (re-run `cgisnet build`, which redoes such scans)."""
-    clouds = []
+
+def _read_listed(
+    keyframes: Sequence[Keyframe], path_of: Callable[[Keyframe], Path],
+    read: Callable[[Path], T], what: str,
+) -> list[T]:  # fmt: skip
+    """`read(path_of(kf))` for each keyframe; a missing file is a FormatError naming the
+    keyframe and `what` it is (the manifest lists it), not a skip: leaving a keyframe out would
+    change the database and the queries (re-run `cgisnet build`, which redoes such scans)."""
+    out = []
     for kf in keyframes:
-        path = manifest.cloud_path(kf)
+        path = path_of(kf)
         try:
-            clouds.append(read_cloud_ply(path))
+            out.append(read(path))
         except MissingInputError as exc:
             raise FormatError(
-                path, "file", f"the cloud of keyframe {kf.id} (listed in manifest.json)", "missing"
-            ) from exc
-    return clouds
+                path, "file", f"the {what} of keyframe {kf.id} (listed in manifest.json)",
+                "missing",
+            ) from exc  # fmt: skip
+    return out
+
+
+def read_clouds(manifest: Manifest, keyframes: Sequence[Keyframe]) -> list[Cloud]:
+    """The PLYs of `keyframes` (a missing one is an error: `_read_listed`)."""
+    return _read_listed(keyframes, manifest.cloud_path, read_cloud_ply, "cloud")
 
 
 def read_images(manifest: Manifest, keyframes: Sequence[Keyframe]) -> list[np.ndarray]:
     """The colour images of `keyframes`, (H, W, 3) uint8 RGB. As for clouds, a missing image is
     an error: a build without images cannot be evaluated by an image method."""
-    images = []
-    for kf in keyframes:
-        path = manifest.image_path(kf)
-        try:
-            images.append(read_rgb_image(path))
-        except MissingInputError as exc:
-            raise FormatError(
-                path, "file", f"the colour image of keyframe {kf.id} (listed in manifest.json)",
-                "missing",
-            ) from exc  # fmt: skip
-    return images
+    return _read_listed(keyframes, manifest.image_path, read_rgb_image, "colour image")
 
 
 def read_points_ply(path) -> Cloud:
@@ -74,19 +78,9 @@ def read_points_ply(path) -> Cloud:
 
 def read_point_clouds(manifest: Manifest, keyframes: Sequence[Keyframe], kind: str) -> list[Cloud]:
     """The `kind` clouds ("points4096" / "points8192") of `keyframes`. A keyframe without one is
-    an error naming it (`Manifest.points_path` says why), as a missing file is: leaving it out
-    would change the database and the queries."""
-    clouds = []
-    for kf in keyframes:
-        path = manifest.points_path(kf, kind)
-        try:
-            clouds.append(read_points_ply(path))
-        except MissingInputError as exc:
-            raise FormatError(
-                path, "file", f"the {kind} cloud of keyframe {kf.id} (listed in manifest.json)",
-                "missing",
-            ) from exc  # fmt: skip
-    return clouds
+    an error naming it (`Manifest.points_path` says why), as a missing file is."""
+    return _read_listed(keyframes, lambda kf: manifest.points_path(kf, kind), read_points_ply,
+                        f"{kind} cloud")  # fmt: skip
 
 
 def read_inputs(
