@@ -22,6 +22,19 @@ def shared_data_dir(name: str) -> Path:
     return path
 
 
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """One intra-op torch thread for a module (`pytestmark = usefixtures("one_torch_thread")`):
+    on a shared 2-core machine two threads mostly wait on each other, and the training tests'
+    bit-identical comparisons assume one thread."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="session")
 def hololens_office() -> Path:
     """The real HoloLens RGB-D sequence of ../shared/data/hololens-office (read-only)."""

@@ -39,7 +39,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "train-point": (
         "cgisnet.train.cli_point",
-        "baseline: train a point-cloud baseline (PointNetVLAD, Indoor DH3D) on the keyframe clouds",
+        "baseline: train a point-cloud baseline (PointNetVLAD, MinkLoc3D, Indoor DH3D)",
     ),
     "extract": ("cgisnet.retrieval.cli_extract", "descriptors of a split's keyframes"),
     "evaluate": ("cgisnet.retrieval.cli_evaluate", "the paper's protocol -> results.json"),

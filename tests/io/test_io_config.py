@@ -94,3 +94,17 @@ def test_parse_value_and_field_docs():
     assert "loop.num_threads" in listing and "cache.dtype" in listing
     data = apply_override(PlaceConfig, config_to_dict(PlaceConfig()), "loop.seed=4")
     assert data["loop"]["seed"] == 4
+
+
+def test_field_help_shows_the_parents_defaults_and_the_presets_values():
+    from cgisnet.train.presets_point import PRESETS as PNV_PRESETS
+    from cgisnet.train.presets_point import PointNetVLADTrainConfig
+
+    plain = field_help(PointNetVLADTrainConfig)
+    # a nested section's default is its parent's default_factory value, not its class's own
+    assert "loop.epochs (int, default 20)" in plain
+    assert "training.tuples.num_negatives (int, default 18)" in plain
+    listing = field_help(PointNetVLADTrainConfig, preset=("demo", PNV_PRESETS["demo"]))
+    assert "model.num_points (int, default 4096, preset demo: 1024)" in listing
+    assert "loop.epochs (int, default 20, preset demo: 3)" in listing
+    assert "model.gating (bool, default true)" in listing  # equal to the default: not repeated

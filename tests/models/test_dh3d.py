@@ -42,12 +42,7 @@ TINY = PRESETS["tiny"].model.network
 """256 points, FPS 32, 16-d features, 4 clusters, 16-d output."""
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def random_cloud(n: int, seed: int) -> Cloud:
@@ -163,10 +158,10 @@ def test_checkpoint_round_trip_and_faults(tmp_path) -> None:
     cfg = describer.config()
     assert state["kind"] == DH3D_KIND and describer.reads == "clouds" and describer.dim == 16
     assert cfg["provenance"] == "a test" and cfg["settings"]["epochs"] == 0
-    assert cfg["settings"]["points"] == 256 and cfg["network_config"]["num_points"] == 256
+    assert cfg["settings"]["points"] == 256 and cfg["model_config"]["num_points"] == 256
     faults = {
         "kind": {**state, "kind": "cgisnet.pointnetvlad/1"},
-        "network_config": {**state, "network_config": {**state["network_config"], "k": 3}},
+        "model_config": {**state, "model_config": {**state["model_config"], "k": 3}},
         "model": {**state, "model": {k: v.reshape(-1)[:1] for k, v in state["model"].items()}},
         "settings": {**state, "settings": [1, 2]},
     }

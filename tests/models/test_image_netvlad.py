@@ -37,12 +37,7 @@ from cgisnet.retrieval.describer import load_describer
 SMALL = ImageNetVLADConfig(image_size=32, num_clusters=4, reduction_dim=16, trunk_weights="none")
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def hed_available() -> bool:

@@ -33,12 +33,7 @@ SMALL = MinkLoc3DConfig(quantization_m=0.25, planes=(4, 8, 8), feature_size=8, o
                         num_points=128, reads="clouds")  # fmt: skip
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def make_cloud(n: int, seed: int, offset=(0.3, -0.2, 2.5)) -> Cloud:

@@ -35,14 +35,7 @@ def room_cloud(seed: int, n: int = 900) -> Cloud:
     return Cloud(xyz=xyz, rgb=rgb.astype(np.uint8), label=np.zeros(len(xyz), np.int32))
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One intra-op thread: on a shared 2-core machine, 2 threads wait on each other ~40x longer
-    than they compute (the encoder's many small ops each end in a barrier)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -26,12 +26,7 @@ from cgisnet.models.pointnetvlad import (
 SMALL = PointNetVLADConfig(num_points=32, feature_dim=16, cluster_size=4, output_dim=8)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def make_cloud(n: int, seed: int, centroid=(0.1, -0.2, 2.5)) -> Cloud:

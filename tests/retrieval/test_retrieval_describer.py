@@ -10,9 +10,9 @@ from cgisnet.io.errors import FormatError, InputError, MissingInputError
 from cgisnet.retrieval.describer import (
     Describer,
     check_descriptors,
+    describer_input,
     is_checkpoint_spec,
     load_describer,
-    needs_clouds,
 )
 
 
@@ -21,7 +21,7 @@ def test_builtin_methods_follow_the_contract():
         d = load_describer(spec)
         assert isinstance(d, kind) and isinstance(d, Describer)
         assert d.name == spec and d.config()["method"] == spec
-        assert not is_checkpoint_spec(spec) and needs_clouds(d)
+        assert not is_checkpoint_spec(spec) and describer_input(d) == "clouds"
     assert is_checkpoint_spec("runs/place/last.pt")
 
 

@@ -53,13 +53,7 @@ def with_epochs(cfg, epochs):
     return replace(cfg, loop=replace(cfg.loop, epochs=epochs))
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One intra-op thread (2 threads on a shared 2-core machine mostly wait on each other)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -24,13 +24,7 @@ from cgisnet.train.point_baseline import PointBaselineTask, train_point_baseline
 from cgisnet.train.presets_point import POINTNETVLAD_METHOD, PRESETS
 from cgisnet.train.runtime import Distributed
 
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -224,11 +224,11 @@ def add_config_arguments(
 
 def config_from_args(args: argparse.Namespace, cls: type, presets: Mapping[str, Any]) -> Any:
     """The config the options ask for; prints it (or the field list) and exits when asked."""
-    if getattr(args, "help_config", False):
-        print(field_help(cls))
-        raise SystemExit(0)
     name = getattr(args, "preset", None)
     base = presets[name] if name is not None else cls()
+    if getattr(args, "help_config", False):
+        print(field_help(cls, preset=(name, base) if name is not None else None))
+        raise SystemExit(0)
     cfg = resolve_config(cls, base, args.config, args.set)
     if getattr(args, "show_config", False):
         print(json.dumps(config_to_dict(cfg), indent=2, sort_keys=True))
@@ -251,20 +251,32 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-def field_help(cls: type, prefix: str = "") -> str:
-    """Every field of `cls` (nested sections flattened to dotted names) with type, default, doc."""
+def field_help(
+    cls: type, prefix: str = "", preset: tuple[str, Any] | None = None, defaults: Any = None
+) -> str:
+    """Every field of `cls` (nested sections flattened to dotted names) with type, default, doc;
+    with `preset` = (name, config), also each field's value in that preset where it differs.
+    `defaults`: the instance whose values are the defaults (None: `cls()`; a nested section's
+    defaults are its parent's default value, not its own class's)."""
     lines = []
-    defaults = cls()
+    defaults = cls() if defaults is None else defaults
     docs, hints = field_docs(cls), _hints(cls)
     for f in dataclasses.fields(cls):
         nested = _nested_type(hints[f.name])
         if nested is not None:
             lines.append(f"{prefix}{f.name}.  ({nested.__name__}) {docs.get(f.name, '')}".rstrip())
-            lines.append(field_help(nested, f"{prefix}{f.name}."))
+            inner = None if preset is None else (preset[0], getattr(preset[1], f.name))
+            lines.append(field_help(nested, f"{prefix}{f.name}.", inner, getattr(defaults, f.name)))
             continue
         value = json.dumps(config_to_dict(getattr(defaults, f.name)))
         type_name = getattr(hints[f.name], "__name__", None) or str(hints[f.name])
-        lines.append(f"{prefix}{f.name} ({type_name.replace('typing.', '')}, default {value})")
+        in_preset = ""
+        if preset is not None:
+            preset_value = json.dumps(config_to_dict(getattr(preset[1], f.name)))
+            if preset_value != value:
+                in_preset = f", preset {preset[0]}: {preset_value}"
+        lines.append(f"{prefix}{f.name} ({type_name.replace('typing.', '')}, "
+                     f"default {value}{in_preset})")  # fmt: skip
         if docs.get(f.name):
             lines.append(textwrap.fill(docs[f.name], 96, initial_indent="    ",
                                        subsequent_indent="    "))  # fmt: skip

@@ -36,9 +36,6 @@ from torch import nn
 
 from cgisnet.data.inputs import canonicalise, content_key, draw_rng, keyed_rng, sample_of
 from cgisnet.io.cloud import Cloud
-from cgisnet.io.config import config_from_dict
-from cgisnet.io.errors import ConfigError, FormatError
-from cgisnet.models.checkpoint import config_dict
 from cgisnet.models.dh3d_layers import (
     ConvPointSet,
     FlexConv,
@@ -52,7 +49,11 @@ from cgisnet.models.dh3d_layers import (
     three_nn,
 )
 from cgisnet.models.netvlad_loupe import NetVLADLoupe
-from cgisnet.models.point_describe import describe_point_clouds
+from cgisnet.models.point_describe import (
+    PointDescriber,
+    network_from_state,
+    point_checkpoint_fields,
+)
 
 DH3D_KIND = "cgisnet.indoor_dh3d/1"
 """The `kind` of an Indoor DH3D checkpoint."""
@@ -296,9 +297,12 @@ def dh3d_points(
     return np.ascontiguousarray(points[:, : cfg.in_dim], dtype=np.float32)
 
 
-class IndoorDH3DDescriber:
-    """`IndoorDH3D` behind the describer contract: clouds of any size → (B, output_dim); it
-    reads what its config's `reads` says."""
+class IndoorDH3DDescriber(PointDescriber):
+    """`IndoorDH3D` behind the describer contract (`PointDescriber`): clouds of any size →
+    (B, output_dim) unit rows (the net ends in an L2 of its own)."""
+
+    descriptor = "the network's output (it ends in an L2 of its own)"
+    l2_normalise = False
 
     def __init__(
         self,
@@ -308,61 +312,32 @@ class IndoorDH3DDescriber:
         settings: dict[str, Any] | None = None,
         batch_size: int = 4,
     ) -> None:
-        self.net, self.name, self.provenance = net, name, provenance
-        self.settings, self.batch_size = dict(settings or {}), batch_size
-        self.reads = net.cfg.reads
+        super().__init__(net, name, provenance, settings, batch_size)
 
-    @property
-    def dim(self) -> int:
-        return self.net.dim
+    def prepare(self, cloud: Cloud, key: str | None) -> np.ndarray:
+        return dh3d_points(cloud, key, self.cfg)
 
-    def describe(self, clouds: Sequence[Cloud], keys: Sequence[str] | None = None) -> np.ndarray:
-        """(B, dim) float32 unit rows; eval mode (BatchNorm's running statistics), so a
-        descriptor depends on neither its batch-mates nor its clouds' point order (the net ends
-        in an L2 of its own)."""
-        return describe_point_clouds(self.net, clouds, keys,
-                                     lambda c, k: dh3d_points(c, k, self.net.cfg), self.dim,
-                                     self.batch_size, l2_normalise=False)  # fmt: skip
-
-    def config(self) -> dict[str, Any]:
-        cfg = self.net.cfg
-        settings = {"reads": cfg.reads, "points": cfg.num_points,
-                    "input": "xyz+rgb/255" if cfg.use_colour else "xyz",
-                    "k": cfg.neighbours, "fps": cfg.global_points, "clusters": cfg.num_clusters,
-                    "dim": cfg.output_dim, **self.settings}  # fmt: skip
-        return {"method": self.name, "network_config": config_dict(cfg),
-                "provenance": self.provenance, "settings": settings}  # fmt: skip
+    def model_settings(self) -> dict[str, Any]:
+        cfg = self.cfg
+        return {"reads": cfg.reads, "points": cfg.num_points,
+                "input": "xyz+rgb/255" if cfg.use_colour else "xyz",
+                "k": cfg.neighbours, "fps": cfg.global_points, "clusters": cfg.num_clusters,
+                "dim": cfg.output_dim}  # fmt: skip
 
 
 def dh3d_checkpoint_fields(
     net: IndoorDH3D, provenance: str, settings: dict[str, Any], name: str = DH3D_NAME
 ) -> dict[str, Any]:
     """What a checkpoint needs to rebuild the describer alone (`indoor_dh3d_describer`)."""
-    return {"kind": DH3D_KIND, "method": name, "network_config": config_dict(net.cfg),
-            "model": net.state_dict(), "provenance": provenance, "settings": dict(settings)}  # fmt: skip
+    return point_checkpoint_fields(DH3D_KIND, net, net.cfg, name, provenance, settings)
 
 
 def indoor_dh3d_describer(
     state: dict[str, Any], path: str | Path, device: str | torch.device = "cpu"
 ) -> IndoorDH3DDescriber:
-    """The describer of a loaded checkpoint `state` (read from `path`), in eval mode on `device`."""
-    if state.get("kind") != DH3D_KIND:
-        raise FormatError(path, "kind", f"an Indoor DH3D checkpoint {DH3D_KIND!r}",
-                          repr(state.get("kind")))  # fmt: skip
-    for key in ("network_config", "model"):
-        if key not in state:
-            raise FormatError(path, key, "an Indoor DH3D checkpoint field", "missing")
-    try:
-        cfg = config_from_dict(IndoorDH3DConfig, state["network_config"], "network_config")
-    except ConfigError as exc:
-        raise FormatError(path, "network_config", "an IndoorDH3DConfig", str(exc)) from exc
-    net = IndoorDH3D(cfg)
-    try:
-        net.load_state_dict(state["model"])
-    except (RuntimeError, TypeError, AttributeError, ValueError) as exc:
-        raise FormatError(path, "model", "weights matching network_config", str(exc)[:300]) from exc
-    settings = state.get("settings", {})
-    if not isinstance(settings, dict):
-        raise FormatError(path, "settings", "a flat dict of settings", type(settings).__name__)
-    return IndoorDH3DDescriber(net.to(device).eval(), str(state.get("method", DH3D_NAME)),
-                               str(state.get("provenance", "not recorded")), settings)  # fmt: skip
+    """The describer of a loaded checkpoint `state` (read from `path`), in eval mode on
+    `device`; a field that is missing or does not fit is a FormatError naming `path`."""
+    net, name, provenance, settings = network_from_state(
+        state, path, DH3D_KIND, "Indoor DH3D", IndoorDH3DConfig, IndoorDH3D
+    )
+    return IndoorDH3DDescriber(net.to(device).eval(), name, provenance, settings)

@@ -20,7 +20,6 @@ kind `MINKLOC3D_KIND`, read back by `minkloc3d_describer(state, path, device)`.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -37,10 +36,9 @@ from cgisnet.data.inputs import (
     sample_of,
 )
 from cgisnet.io.cloud import Cloud
-from cgisnet.io.config import config_to_dict
 from cgisnet.models.minkloc3d_net import MinkFPNGeM
 from cgisnet.models.point_describe import (
-    describe_point_clouds,
+    PointDescriber,
     network_from_state,
     point_checkpoint_fields,
 )
@@ -140,8 +138,11 @@ def model_settings(cfg: MinkLoc3DConfig) -> dict[str, Any]:
             "conv0_kernel": cfg.conv0_kernel, "output_dim": cfg.output_dim}  # fmt: skip
 
 
-class MinkLoc3DDescriber:
-    """A `MinkFPNGeM` behind the describer contract: clouds → unit (B, output_dim) rows."""
+class MinkLoc3DDescriber(PointDescriber):
+    """A `MinkFPNGeM` behind the describer contract (`PointDescriber`); point order does not
+    matter to it (quantisation is order-free either way)."""
+
+    descriptor = "the network's GeM output, L2-normalised (the net has no final L2)"
 
     def __init__(
         self,
@@ -151,31 +152,17 @@ class MinkLoc3DDescriber:
         settings: dict[str, Any] | None = None,
         batch_size: int = 8,
     ) -> None:
-        self.net, self.cfg, self.name, self.batch_size = net, net.cfg, name, batch_size
-        self.reads = net.cfg.reads
-        self.provenance = provenance
-        self.settings = {**model_settings(net.cfg), **(settings or {})}
+        super().__init__(net, name, provenance, settings, batch_size)
 
-    @property
-    def dim(self) -> int:
-        return self.cfg.output_dim
+    def prepare(self, cloud: Cloud, key: str | None) -> np.ndarray:
+        return fixed_points(self.cfg, cloud, key)
 
-    def describe(self, clouds: Sequence[Cloud], keys: Sequence[str] | None = None) -> np.ndarray:
-        """Eval mode: independent of batching and of point order (quantisation is)."""
-        return describe_point_clouds(self.net, clouds, keys,
-                                     lambda c, k: fixed_points(self.cfg, c, k), self.dim,
-                                     self.batch_size)  # fmt: skip
+    def model_settings(self) -> dict[str, Any]:
+        return model_settings(self.cfg)
 
-    def config(self) -> dict:
-        return {
-            "method": self.name,
-            "model_config": config_to_dict(self.cfg),
-            "descriptor": "the network's GeM output, L2-normalised (the net has no final L2)",
-            "gem_p": float(self.net.gem.p.detach().cpu()[0]),
-            "backend": "spconv (CPU backward patched: cgisnet.models.spconv_cpu)",
-            "provenance": self.provenance,
-            "settings": self.settings,
-        }
+    def config(self) -> dict[str, Any]:
+        return {**super().config(), "gem_p": float(self.net.gem.p.detach().cpu()[0]),
+                "backend": "spconv (CPU backward patched: cgisnet.models.spconv_cpu)"}  # fmt: skip
 
 
 def minkloc3d_checkpoint_fields(

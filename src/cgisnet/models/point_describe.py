@@ -5,6 +5,8 @@ point count, normalisation, channels; seeded by the key) and then run the same l
 `batch_size` in eval mode (BatchNorm's running statistics, so a descriptor depends on neither its
 batch-mates nor, the preparation being canonical, its cloud's point order), the network's rows
 optionally L2-normalised (for nets without a final L2), the training flag restored.
+`PointDescriber` is that loop behind the describer contract; each method's describer says only
+how it prepares a cloud, which settings it lists and how it names its descriptor.
 """
 
 from __future__ import annotations
@@ -58,6 +60,53 @@ def describe_point_clouds(
     if not out:
         return np.zeros((0, dim), np.float32)
     return np.ascontiguousarray(np.concatenate(out), dtype=np.float32)
+
+
+class PointDescriber:
+    """A point network (its config `net.cfg` with `reads` and `output_dim`) behind the
+    describer contract: clouds → (B, output_dim) unit rows, reading what `net.cfg.reads` says.
+
+    Eval mode (BatchNorm's running statistics): a descriptor depends on neither its
+    batch-mates nor, the preparation being canonical, its cloud's point order."""
+
+    descriptor = "the network's output, L2-normalised (the net has no final L2)"
+    """How the descriptor is made, as `config()` records it."""
+    l2_normalise = True
+    """Whether the loop L2-normalises the network's rows (False: the net ends in its own L2)."""
+
+    def __init__(
+        self,
+        net: nn.Module,
+        name: str,
+        provenance: str = "untrained (random init)",
+        settings: dict[str, Any] | None = None,
+        batch_size: int = 8,
+    ) -> None:
+        self.net, self.cfg, self.name, self.batch_size = net, net.cfg, name, batch_size
+        self.reads = net.cfg.reads
+        self.provenance = provenance
+        self.settings = {**self.model_settings(), **(settings or {})}
+
+    @property
+    def dim(self) -> int:
+        return self.cfg.output_dim
+
+    def prepare(self, cloud: Cloud, key: str | None) -> np.ndarray:
+        """(N, C) float32 network input of one cloud (its evaluation input)."""
+        raise NotImplementedError
+
+    def model_settings(self) -> dict[str, Any]:
+        """The network's main settings, flat (for the report's settings table)."""
+        return {}
+
+    def describe(self, clouds: Sequence[Cloud], keys: Sequence[str] | None = None) -> np.ndarray:
+        return describe_point_clouds(self.net, clouds, keys, self.prepare, self.dim,
+                                     self.batch_size, self.l2_normalise)  # fmt: skip
+
+    def config(self) -> dict[str, Any]:
+        return {"method": self.name, "model_config": config_to_dict(self.cfg),
+                "descriptor": self.descriptor, "provenance": self.provenance,
+                "settings": self.settings}  # fmt: skip
 
 
 def point_checkpoint_fields(

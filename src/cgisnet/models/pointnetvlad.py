@@ -21,7 +21,6 @@ kind `POINTNETVLAD_KIND`, `pointnetvlad_describer`.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -40,11 +39,10 @@ from cgisnet.data.inputs import (
     sample_of,
 )
 from cgisnet.io.cloud import Cloud
-from cgisnet.io.config import config_to_dict
 from cgisnet.io.errors import InputError
 from cgisnet.models.netvlad_loupe import NetVLADLoupe
 from cgisnet.models.point_describe import (
-    describe_point_clouds,
+    PointDescriber,
     network_from_state,
     point_checkpoint_fields,
 )
@@ -268,9 +266,8 @@ def model_settings(cfg: PointNetVLADConfig) -> dict[str, Any]:
             "output_dim": cfg.output_dim}  # fmt: skip
 
 
-class PointNetVLADDescriber:
-    """A `PointNetVLAD` behind the describer contract: clouds → unit (B, output_dim) rows; it
-    reads what its config's `reads` says."""
+class PointNetVLADDescriber(PointDescriber):
+    """A `PointNetVLAD` behind the describer contract (`PointDescriber`)."""
 
     def __init__(
         self,
@@ -280,29 +277,13 @@ class PointNetVLADDescriber:
         settings: dict[str, Any] | None = None,
         batch_size: int = 8,
     ) -> None:
-        self.net, self.cfg, self.name, self.batch_size = net, net.cfg, name, batch_size
-        self.reads = net.cfg.reads
-        self.provenance = provenance
-        self.settings = {**model_settings(net.cfg), **(settings or {})}
+        super().__init__(net, name, provenance, settings, batch_size)
 
-    @property
-    def dim(self) -> int:
-        return self.cfg.output_dim
+    def prepare(self, cloud: Cloud, key: str | None) -> np.ndarray:
+        return prepare_points(self.cfg, cloud, key)
 
-    def describe(self, clouds: Sequence[Cloud], keys: Sequence[str] | None = None) -> np.ndarray:
-        """Eval mode (BatchNorm running statistics): independent of batching and point order."""
-        return describe_point_clouds(self.net, clouds, keys,
-                                     lambda c, k: prepare_points(self.cfg, c, k), self.dim,
-                                     self.batch_size)  # fmt: skip
-
-    def config(self) -> dict:
-        return {
-            "method": self.name,
-            "model_config": config_to_dict(self.cfg),
-            "descriptor": "the network's output, L2-normalised (the net has no final L2)",
-            "provenance": self.provenance,
-            "settings": self.settings,
-        }
+    def model_settings(self) -> dict[str, Any]:
+        return model_settings(self.cfg)
 
 
 def pointnetvlad_checkpoint_fields(

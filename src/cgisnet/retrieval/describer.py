@@ -38,7 +38,7 @@ class Describer(Protocol):
     What it is handed is its `reads` attribute (`INPUTS`; absent = "clouds"): the keyframe
     clouds, the keyframes' colour images, the 4,096- or 8,192-point baseline clouds, or `None`
     per keyframe for a describer that works from the keys alone (e.g. one reading cached
-    features; `needs_clouds = False` says the same).
+    features).
     """
 
     name: str
@@ -60,17 +60,10 @@ class Describer(Protocol):
 def describer_input(describer: Describer) -> str:
     """What `describe` is handed: "clouds", "images", "points4096", "points8192" or "keys"
     (`INPUTS`)."""
-    reads = getattr(describer, "reads", None)
-    if reads is None:
-        return "clouds" if getattr(describer, "needs_clouds", True) else "keys"
+    reads = getattr(describer, "reads", "clouds")
     if reads not in INPUTS:
         raise ValueError(f"describer {describer.name!r} reads {reads!r}, expected one of {INPUTS}")
     return reads
-
-
-def needs_clouds(describer: Describer) -> bool:
-    """Whether `describe` reads the keyframe clouds (False: images, baseline clouds or keys)."""
-    return describer_input(describer) == "clouds"
 
 
 def check_descriptors(x: np.ndarray, n: int, dim: int, name: str) -> np.ndarray:

@@ -188,7 +188,7 @@ def step_batches(
 class CachedHead:
     """A describer of cached keyframes: the place head over their cached encoder taps."""
 
-    needs_clouds = False
+    reads = "keys"
 
     def __init__(self, net: CGiSNet, cache: FeatureCache, name: str) -> None:
         self.net, self.cache, self.name = net, cache, name

@@ -1,4 +1,4 @@
-"""One training task for the point-cloud baselines (PointNetVLAD, Indoor DH3D, …) on THE loop.
+"""One training task for the point-cloud baselines (PointNetVLAD, MinkLoc3D, Indoor DH3D) on THE loop.
 
 A method plugs in as a `PointMethod`: how to build its network ((B, N, C) float tensor of
 fixed-size clouds → (B, D) descriptors), how to turn a stored cloud into its (N, C) input, and
