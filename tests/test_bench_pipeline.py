@@ -74,3 +74,12 @@ def test_pipeline_refuses_unknown_presets_and_missing_scans(tmp_path):
         run_pipeline(PipelineConfig(out=tmp_path, point_baselines=("pointnet:demo",)))
     with pytest.raises(ConfigError, match="unknown pointnetvlad preset 'huge'"):
         run_pipeline(PipelineConfig(out=tmp_path, point_baselines=("pointnetvlad:huge",)))
+
+
+def test_the_build_makes_only_the_point_clouds_the_requested_baselines_read():
+    from cgisnet.pipeline import point_inputs
+
+    assert point_inputs({}) == set()
+    assert point_inputs({"pointnetvlad": "tiny"}) == {"clouds"}
+    assert point_inputs({"pointnetvlad": "paper"}) == {"points4096"}
+    assert point_inputs({"pointnetvlad": "paper", "dh3d": "paper"}) == {"points4096", "points8192"}

@@ -164,10 +164,11 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         elif not cfg.scans.is_dir():
             raise ConfigError(f"--scans {cfg.scans}: not a folder")
     with steps("ScanNetPR build"):
-        # The point baselines' clouds only when a method of the run reads them: they add ~40 %
-        # to the per-scan step. `cgisnet build` makes them by default.
-        build_cfg = replace(BUILD_PRESETS[cfg.crop], points4096=bool(points),
-                            points8192=bool(points))  # fmt: skip
+        # The point baselines' clouds only when a method of the run reads them: each kind adds
+        # ~20 % to the per-scan step. `cgisnet build` makes both by default.
+        kinds = point_inputs(points)
+        build_cfg = replace(BUILD_PRESETS[cfg.crop], points4096="points4096" in kinds,
+                            points8192="points8192" in kinds)  # fmt: skip
         report = run_build(world, build, build_cfg, workers=cfg.workers)
         log.info("%s", format_summary(report, build))
     checkpoints = _train(cfg, build, runs, steps)
@@ -230,6 +231,13 @@ def point_runs(cfg: PipelineConfig) -> dict[str, str]:
         _preset(METHODS[method].presets, preset, f"{method}")
         runs[method] = preset
     return runs
+
+
+def point_inputs(points: dict[str, str]) -> set[str]:
+    """What the point baselines `points` (method → preset) read: "clouds", "points4096", …"""
+    from cgisnet.train.cli_point import METHODS
+
+    return {METHODS[m].reads(METHODS[m].presets[p].model) for m, p in points.items()}
 
 
 def _point_baselines(cfg: PipelineConfig, build: Path, points: dict[str, str],

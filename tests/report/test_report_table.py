@@ -6,6 +6,7 @@ import pytest
 
 from cgisnet.report.table import (
     PAPER_TABLE_I,
+    machines_line,
     markdown_report,
     paper_key,
     per_scene_table,
@@ -104,6 +105,17 @@ def test_settings_list_says_how_each_run_was_obtained(evaluated):
     assert "words = 64, rootsift = True" in first
     assert "no learning" in second
     assert "How each of our runs was obtained" in markdown_report([learned, plain])
+
+
+def test_the_report_says_which_machine_evaluated_the_runs(evaluated):
+    paths, _ = evaluated
+    run = read_results(paths[0])
+    assert machines_line([run]) == machines_line([run, {**run, "method": "other"}])
+    assert run["machine"]["cpu"] in machines_line([run])
+    old = {k: v for k, v in run.items() if k != "machine"}  # a file written before `machine`
+    mixed = machines_line([run, {**old, "method": "old"}])
+    assert "not recorded (`old`)" in mixed and run["machine"]["cpu"] in mixed
+    assert machines_line([run]) in markdown_report([run])
 
 
 def test_unmatched_method_gets_its_own_row_and_page_labels_datasets(evaluated):

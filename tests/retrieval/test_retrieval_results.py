@@ -94,6 +94,7 @@ def test_evaluate_twice_gives_identical_numbers(tmp_path):
     assert results_bytes(stable_part(ra)) == results_bytes(stable_part(rb))
     for key in VOLATILE_KEYS:
         assert key in ra
+    assert ra["machine"]["cpu"] and ra["machine"]["torch_cpu_capability"]
     text = a.read_text()
     assert json.loads(text) == ra and text == results_bytes(ra).decode()  # sorted, fixed format
 

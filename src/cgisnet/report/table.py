@@ -175,6 +175,22 @@ def how_obtained(results: dict) -> str:
     return f"trained here: checkpoint `{checkpoint}` (its run folder holds config.json, metrics)"
 
 
+def machines_line(results_list: Sequence[dict]) -> str:
+    """Where the runs were evaluated (results.json `machine`): the distinct CPUs with torch's
+    kernels, since a trained model's figures depend on the CPU its training ran on."""
+    seen: dict[str, list[str]] = {}
+    for r in results_list:
+        m = r.get("machine")
+        label = ("not recorded" if not isinstance(m, dict) else
+                 f"{m.get('cpu', '?')} ({m.get('cpu_vendor', '?')}), torch {m.get('torch', '?')} "
+                 f"{m.get('torch_cpu_capability', '?')} kernels, MKL_CBWR={m.get('mkl_cbwr')}, "
+                 f"{m.get('torch_threads', '?')} thread(s)")  # fmt: skip
+        seen.setdefault(label, []).append(f"`{r['method']}`")
+    if len(seen) == 1:
+        return f"Evaluated on: {next(iter(seen))}."
+    return "Evaluated on: " + "; ".join(f"{k} ({', '.join(v)})" for k, v in seen.items()) + "."
+
+
 def settings_list(results_list: Sequence[dict]) -> str:
     """Under Table I: how each of our runs was obtained and its main settings."""
     lines = []
@@ -243,6 +259,8 @@ def markdown_report(results_list: Sequence[dict], figures: Sequence[str] = ()) -
         "How each of our runs was obtained:",
         "",
         settings_list(results_list),
+        "",
+        machines_line(results_list),
         "",
         "## Our runs in more detail",
         "",

@@ -17,6 +17,9 @@ two evaluations of the same checkpoint give byte-identical files apart from `VOL
     timing              {"descriptor_s_per_query", "search_s_per_query", "descriptor_s_total",
                          "search_s_total", "database_build_s"}            (volatile)
     memory              {"peak_rss_mib"}                                   (volatile)
+    machine             {"cpu", "cpu_vendor", "cpu_count", "torch", "torch_cpu_capability",
+                         "mkl_cbwr", "torch_threads", "python"} (volatile; `io.machine`; absent
+                         in files written before it)
     config              the resolved configuration of the run (any JSON object)
     keyframes           {id: {"scan", "scene", "cloud", "database": bool}} (clouds relative to root)
     queries             [{"id", "retrieved": [db ids], "descriptor_l2": [index distances: plain
@@ -37,10 +40,11 @@ from cgisnet.io.atomic import atomic_write_bytes
 from cgisnet.io.errors import FormatError
 from cgisnet.io.hashing import file_sha256
 from cgisnet.io.jsonio import read_json, to_jsonable
+from cgisnet.io.machine import machine_info
 
 RESULTS_FORMAT = "cgisnet.results/1"
 FLOAT_DECIMALS = 6
-VOLATILE_KEYS = ("timing", "memory")
+VOLATILE_KEYS = ("timing", "memory", "machine")
 """Fields that legitimately differ between two runs of the same evaluation."""
 
 _REQUIRED = {
@@ -114,6 +118,7 @@ def make_results(
             "top1": evaluation["top1"],
             "timing": timing,
             "memory": {"peak_rss_mib": peak_memory_mib() if memory_mib is None else memory_mib},
+            "machine": machine_info(),
             "config": config or {},
             "keyframes": keyframes or {},
             "queries": evaluation["queries"],

@@ -39,6 +39,7 @@ from cgisnet.io.config import config_to_dict
 from cgisnet.io.errors import CgisnetError, ConfigError, FormatError
 from cgisnet.io.jsonio import write_json
 from cgisnet.io.layout import RunLayout
+from cgisnet.io.machine import machine_info
 from cgisnet.models.checkpoint import kpconv_config_of, load_checkpoint, save_checkpoint
 from cgisnet.models.device import resolve_device
 from cgisnet.train.records import MetricsLog, plot_curves
@@ -342,6 +343,7 @@ def _summarise(task, layout: RunLayout, records, best_epoch, epoch_s, dist) -> d
         "epoch_s_mean": float(np.mean(epoch_s)) if epoch_s else None,
         "checkpoint_best": str(layout.best) if best_epoch is not None else None,
         "checkpoint_last": str(layout.last),
+        "machine": machine_info(),  # float results depend on the CPU (cgisnet.io.machine)
         **task.summary(),
     }
     if dist.is_main:
