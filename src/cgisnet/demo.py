@@ -13,10 +13,13 @@ from pathlib import Path
 
 from cgisnet.pipeline import PipelineConfig, run_pipeline
 
-DEMO = PipelineConfig(out=Path("demo"), title="demo", no_semantics_preset=None)
+DEMO = PipelineConfig(out=Path("demo"), title="demo", no_semantics_preset=None,
+                      point_baselines=("pointnetvlad:demo",))  # fmt: skip
 """The demo: 10 scenes × 3 scans, the `demo` presets of both stages, CGiS-Net against SIFT + BoW
-(the `demo` vocabulary), the histogram and random descriptors (≤ 15 minutes on 2 cores). The w/o-semantics ablation is
-`--no-semantics-preset demo_no_semantics` (+1.5 min); `cgisnet bench` runs it at scale."""
+(the `demo` vocabulary), PointNetVLAD (`demo` preset, on the builder's 4,096-point clouds cut to
+256), the histogram and random descriptors (≤ 15 minutes on 2 cores). The w/o-semantics
+ablation is `--no-semantics-preset demo_no_semantics` (+1.5 min); `cgisnet bench` runs it at
+scale."""
 
 
 def add_pipeline_arguments(parser: argparse.ArgumentParser, d: PipelineConfig) -> None:
@@ -42,7 +45,8 @@ def add_pipeline_arguments(parser: argparse.ArgumentParser, d: PipelineConfig) -
     )
     parser.add_argument(
         "--point-baselines", nargs="*", default=list(d.point_baselines), metavar="METHOD:PRESET",
-        help="point-cloud baselines to train and evaluate too, e.g. pointnetvlad:demo",
+        help="point-cloud baselines to train and evaluate too, as METHOD:PRESET of train-point "
+        f"(default: {' '.join(d.point_baselines) or 'none'}; the flag alone: none)",
     )  # fmt: skip
 
 

@@ -63,7 +63,7 @@ class PipelineConfig:
     the train split's keyframe images; None leaves the baseline out."""
     point_baselines: tuple[str, ...] = ()
     """Point-cloud baselines to train and evaluate, as `method:preset` of `cgisnet train-point`
-    (e.g. "pointnetvlad:demo"); the build then also makes their input clouds."""
+    (e.g. "pointnetvlad:demo"); the build then also makes the clouds they read."""
     ablations: tuple[str, ...] = ()
     """Further stage-2 presets (e.g. bench_no_colour); one without colour gets a stage 1 trained
     without colour."""

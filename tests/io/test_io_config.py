@@ -105,6 +105,6 @@ def test_field_help_shows_the_parents_defaults_and_the_presets_values():
     assert "loop.epochs (int, default 20)" in plain
     assert "training.tuples.num_negatives (int, default 18)" in plain
     listing = field_help(PointNetVLADTrainConfig, preset=("demo", PNV_PRESETS["demo"]))
-    assert "model.num_points (int, default 4096, preset demo: 1024)" in listing
+    assert "model.num_points (int, default 4096, preset demo: 256)" in listing
     assert "loop.epochs (int, default 20, preset demo: 3)" in listing
     assert "model.gating (bool, default true)" in listing  # equal to the default: not repeated

@@ -5,7 +5,7 @@
 | `paper` | [PNV] as CGiS ran it (BASELINES.md §3.1–3.3): the builder's copy of the authors' 4,096-point clouds (`reads = points4096`), as stored (`normalise = none`: un-meaned camera frame, the authors' loader did not normalise), 2 queries × (2 pos + 18 neg + 1 other) per step, hardest positive, margins 0.5/0.2, Adam lr 1e-5 (the effective rate, §3.3 DERIVED), 20 epochs. Needs a GPU. |
 | `cgis_tuples` | `paper` with the CGiS sampler's 2 + 6 + 1 tuples. |
 | `oxford_norm` | `paper` with the Oxford-style input (zero-mean, scaled into [−1, 1]). |
-| `demo` | a CPU-size run on the synthetic world: the 4,096-point clouds cut to 1,024 points, 2 + 6 + 1, lr 1e-4, 64 tuples × 3 epochs. |
+| `demo` | the demo's CPU-size run (about a minute on 2 cores): the 4,096-point clouds cut to 256 points, a narrower net (256-d per-point features, 16 clusters; 256-d output as [PNV]), 2 + 6 + 1, lr 1e-4, 64 tuples × 3 epochs. On the demo world it scores as the full-width net on 1,024 points does, at a sixth of the time (docs/baselines.md). |
 | `tiny` | tests: the keyframe clouds (`reads = clouds`) with their centroid added back (`normalise = camera`: the same camera frame), 256 points, a narrow net (64-d features, 8 clusters, 32-d output), 2 + 4 + 1, lr 1e-3, 4 tuples × 3 epochs. |
 
 Training loads what the describer reads (`model.reads`), so a net is trained on its evaluation
@@ -62,7 +62,7 @@ _CGIS_TUPLES = replace(
 _DEMO = replace(
     _CGIS_TUPLES,
     name="PointNetVLAD (demo)",
-    model=replace(_PAPER.model, num_points=1024),
+    model=replace(_PAPER.model, num_points=256, feature_dim=256, cluster_size=16),
     training=replace(_CGIS_TUPLES.training, optimiser=PointAdamConfig(lr=1e-4),
                      max_tuples_per_epoch=64),
     loop=LoopConfig(epochs=3),
