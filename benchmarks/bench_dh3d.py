@@ -22,7 +22,6 @@ import argparse
 import os
 import resource
 import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -40,6 +39,7 @@ from cgisnet.models.dh3d import (
     dh3d_points,
 )
 from cgisnet.models.dh3d_layers import _fps_torch, gather, knn_brute_force, nearest_to_centroid
+from timing import best_of
 
 
 def room_cloud(n: int, seed: int) -> Cloud:
@@ -58,15 +58,6 @@ def room_cloud(n: int, seed: int) -> Cloud:
     return Cloud(xyz, rgb, np.zeros(len(xyz), np.int32))
 
 
-def best_of(repeats: int, fn) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
-
-
 def reference_graph(xyz: torch.Tensor, cfg: IndoorDH3DConfig) -> None:
     """The graph as the torch path builds it off the CPU (brute-force kNN, torch FPS)."""
     knn_brute_force(xyz, xyz, cfg.neighbours)
@@ -79,7 +70,7 @@ def reference_graph(xyz: torch.Tensor, cfg: IndoorDH3DConfig) -> None:
 def matmul_gflops() -> float:
     a, b = torch.randn(2048, 2048), torch.randn(2048, 2048)
     a @ b
-    seconds = best_of(3, lambda: a @ b)
+    seconds = best_of(lambda: a @ b, 3, warm_up=False)
     return 2 * 2048**3 / seconds / 1e9
 
 
@@ -102,14 +93,18 @@ def main() -> None:
           f"{torch.__version__}")  # fmt: skip
     print(f"matmul reference: {matmul_gflops():.1f} GFLOP/s (2048² float32)")
     describer.describe(clouds[:1], keys[:1])  # warm-up
-    t_describe = best_of(args.repeats, lambda: describer.describe(clouds[:1], keys[:1]))
+    t_describe = best_of(
+        lambda: describer.describe(clouds[:1], keys[:1]), args.repeats, warm_up=False
+    )
     points = torch.from_numpy(dh3d_points(clouds[0], keys[0], cfg))[None]
-    t_input = best_of(args.repeats, lambda: dh3d_points(clouds[0], keys[0], cfg))
-    t_graph = best_of(args.repeats, lambda: net.graph(points))
-    t_reference = best_of(args.repeats, lambda: reference_graph(points[..., :3].contiguous(), cfg))
+    t_input = best_of(lambda: dh3d_points(clouds[0], keys[0], cfg), args.repeats, warm_up=False)
+    t_graph = best_of(lambda: net.graph(points), args.repeats, warm_up=False)
+    t_reference = best_of(
+        lambda: reference_graph(points[..., :3].contiguous(), cfg), args.repeats, warm_up=False
+    )
     net.eval()
     with torch.no_grad():
-        t_net = best_of(args.repeats, lambda: net(points))
+        t_net = best_of(lambda: net(points), args.repeats, warm_up=False)
     print(f"describe: {t_describe * 1e3:.0f} ms per cloud (input rule {t_input * 1e3:.0f} ms, "
           f"graph {t_graph * 1e3:.0f} ms, graph + network {t_net * 1e3:.0f} ms)")  # fmt: skip
     print(f"graph (reference, brute-force torch): {t_reference * 1e3:.0f} ms "
@@ -128,7 +123,7 @@ def main() -> None:
         loss.backward()
         optimiser.step()
 
-    t_step = best_of(args.repeats, step)
+    t_step = best_of(step, args.repeats, warm_up=False)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     print(f"train step (8 clouds: 1 + 2 + 4 + 1, fwd + bwd + Adam): {t_step:.1f} s "
           f"({t_step / 8 * 1e3:.0f} ms per cloud); peak RSS {rss:.2f} GiB")  # fmt: skip

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -38,18 +37,9 @@ from cgisnet.models import image_netvlad
 from cgisnet.models.image_netvlad import ImageNetVLADConfig, ImageNetVLADDescriber, ImageNetVLADNet
 from cgisnet.models.vgg16 import prepare_images
 from cgisnet.train.image_netvlad import netvlad_triplet_loss
+from timing import best_of
 
 TUPLES = 4
-
-
-def best_of(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def keyframe_images(count: int, seed: int = 0) -> list[np.ndarray]:

@@ -29,7 +29,6 @@ import json
 import os
 import platform
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +46,7 @@ from cgisnet.models.minkloc3d import (
     fixed_points,
 )
 from cgisnet.models.minkloc3d_net import quantise_batch
+from timing import best_of
 
 
 def room_cloud(seed: int, n: int = 4096) -> Cloud:
@@ -65,17 +65,6 @@ def room_cloud(seed: int, n: int = 4096) -> Cloud:
     xyz += rng.normal(scale=0.01, size=xyz.shape)
     rgb = rng.integers(0, 256, size=(n, 3), dtype=np.uint8)
     return Cloud(xyz.astype(np.float32), rgb, np.zeros(n, np.int32))
-
-
-def best_of(fn, repeats: int) -> float:
-    """The fastest of `repeats` timed calls (after one warm-up call)."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def pair_masks(b: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -2,7 +2,10 @@
 training step, with references measured in the same run.
 
     .venv/bin/python benchmarks/bench_pointnetvlad.py [--threads 1] [--repeats 3] [--queries 1]
-        [--points 4096] [--negatives 18] [--device cpu] [--out DIR]
+        [--points 4096] [--negatives 18] [--preset NAME] [--device cpu] [--out DIR]
+
+`--preset` takes the network (points, widths) and the tuple sizes from a `train-point
+--method pointnetvlad` preset (e.g. `demo`) instead of [PNV]'s defaults and the flags.
 
 Inputs are synthetic clouds of 10,000 points (the describer brings each to `--points`), so no
 build is needed. Measured:
@@ -23,9 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 from cgisnet.baselines.histogram import HistogramDescriptor
 from cgisnet.data.tuples import TupleConfig
 from cgisnet.io.cloud import Cloud
+from cgisnet.io.machine import machine_info
 from cgisnet.models.pointnetvlad import (
     PointNetVLADConfig,
     PointNetVLADDescriber,
@@ -43,6 +45,8 @@ from cgisnet.models.pointnetvlad import (
     prepare_points,
 )
 from cgisnet.train.point_baseline import PointTrainingConfig, tuple_losses
+from cgisnet.train.presets_point import PRESETS
+from timing import best_of
 
 
 def synthetic_cloud(seed: int, n: int = 10_000) -> Cloud:
@@ -52,17 +56,6 @@ def synthetic_cloud(seed: int, n: int = 10_000) -> Cloud:
     return Cloud(xyz, rgb, np.zeros(n, np.int32), np.array([0.0, 0.0, 2.0]))
 
 
-def best_of(fn, repeats: int) -> float:
-    """The fastest of `repeats` timed calls (after one warm-up call)."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=1)
@@ -70,12 +63,18 @@ def main() -> None:
     ap.add_argument("--queries", type=int, default=1, help="tuples per training step")
     ap.add_argument("--negatives", type=int, default=18)
     ap.add_argument("--points", type=int, default=4096)
+    ap.add_argument("--preset", default=None, help="network and tuples of this train preset")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--out", type=Path, default=Path("/tmp"))
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     cfg = PointNetVLADConfig(num_points=args.points)
+    if args.preset is not None:
+        preset = PRESETS[args.preset]
+        cfg, args.points = preset.model, preset.model.num_points
+        args.negatives = preset.training.tuples.num_negatives
+        args.queries = preset.training.queries_per_step
     net = build_pointnetvlad(cfg, seed=0).to(device)
     params = sum(p.numel() for p in net.parameters())
     clouds = [synthetic_cloud(i) for i in range(8)]
@@ -83,8 +82,9 @@ def main() -> None:
     describer = PointNetVLADDescriber(net, batch_size=8)
     histogram = HistogramDescriptor()
     out: dict = {"threads": args.threads, "device": str(device), "params": params,
-                 "num_points": args.points, "torch": torch.__version__,
-                 "cpu": platform.processor() or platform.machine()}  # fmt: skip
+                 "num_points": args.points, "preset": args.preset,
+                 "feature_dim": cfg.feature_dim, "clusters": cfg.cluster_size,
+                 "machine": machine_info()}  # fmt: skip
 
     out["describe_s_per_cloud_batch1"] = best_of(
         lambda: describer.describe(clouds[:1], keys[:1]), args.repeats
@@ -99,7 +99,7 @@ def main() -> None:
     out["histogram_s_per_cloud"] = best_of(
         lambda: histogram.describe(clouds, keys), args.repeats
     ) / len(clouds)
-    a = torch.randn(args.points, 128, device=device)
+    a = torch.randn(4096, 128, device=device)  # fixed: the reference must not move with --points
     b = torch.randn(128, 1024, device=device)
     out["gemm_4096x128x1024_s"] = best_of(lambda: a @ b, max(args.repeats, 10))
 

@@ -14,30 +14,28 @@ from functools import cache
 from typing import Any
 
 
-@cache
-def cpu_model() -> str:
-    """The CPU's model name (/proc/cpuinfo on Linux; `platform.processor()` elsewhere)."""
+def _cpuinfo(field: str) -> str | None:
+    """The first `field : value` of /proc/cpuinfo (None where there is no such file or field)."""
     try:
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
             for line in f:
-                if line.lower().startswith("model name"):
+                if line.lower().startswith(field):
                     return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return platform.processor() or platform.machine() or "unknown"
+    return None
+
+
+@cache
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo on Linux; `platform.processor()` elsewhere)."""
+    return _cpuinfo("model name") or platform.processor() or platform.machine() or "unknown"
 
 
 @cache
 def cpu_vendor() -> str:
     """The CPU vendor id, e.g. "GenuineIntel", "AuthenticAMD" ("unknown" where not readable)."""
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
-            for line in f:
-                if line.lower().startswith("vendor_id"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
+    return _cpuinfo("vendor_id") or "unknown"
 
 
 def machine_info() -> dict[str, Any]:
