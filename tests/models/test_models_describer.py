@@ -39,7 +39,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
-def describer(one_thread) -> PlaceDescriber:
+def describer(one_torch_thread) -> PlaceDescriber:
     cfg = preset("small", neighbor_limits=(20, 20, 20, 20, 20))
     kpfcnn = KPFCNN(cfg)
     head = make_head(PlaceHeadConfig(num_clusters=8).with_level_dims(kpfcnn.encoder.level_dims), 0)

@@ -164,7 +164,7 @@ def test_cli_resolves_presets_and_sets(capsys):
     args = parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o", "--preset", "demo",
                  "--set", "training.tuples.num_negatives=5", "--set", "model.normalise=oxford")  # fmt: skip
     method, cfg = cli_point.resolve(args)
-    assert method is POINTNETVLAD_METHOD and cfg.model.num_points == 1024
+    assert method is POINTNETVLAD_METHOD and cfg.model.num_points == 256
     assert cfg.training.tuples.num_negatives == 5 and cfg.model.normalise == "oxford"
     _, default = cli_point.resolve(
         parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o")
