@@ -34,7 +34,8 @@ def test_console_script():
 
 def test_import_pins_reproducible_cpu_kernels():
     """`import cgisnet` selects AVX2 kernels for torch and MKL on x86-64 (unless the user set
-    them), so results do not depend on which x86-64 CPU runs them (README: reproducible numbers)."""
+    them), so results do not depend on which x86-64 CPU of one vendor runs them: MKL honours its
+    pin on Intel CPUs only (README: reproducible numbers)."""
     import os
     import platform
     import subprocess
