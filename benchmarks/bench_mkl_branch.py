@@ -6,8 +6,8 @@ For each `MKL_CBWR` value (AVX2, the one `import cgisnet` sets; AVX512; AUTO; CO
 process times a float32 GEMM (4,096 × 131) · (131 × 1,021) on one thread, best of 10, and
 hashes its result and that of a conv1d. Equal hashes = the same branch (same bits). On Intel
 CPUs each pin selects its branch; on other vendors MKL ignores the pin and runs its own (Intel's
-oneMKL guide), so only COMPATIBLE promises the same bits on every CPU (README, "Reproducible numbers"). Prints one
-line per mode and the COMPATIBLE / AVX2 time ratio.
+oneMKL guide), so only COMPATIBLE promises the same bits on every CPU (README, "Reproducible
+numbers"). Prints one line per mode and the COMPATIBLE / AVX2 time ratio.
 """
 
 from __future__ import annotations

@@ -7,7 +7,8 @@ command trains to different weights (measured: stage-1 val mIoU 0.2117 with AVX-
 AVX2, which every x86-64 CPU of the last decade has, before torch runs its first operation.
 MKL honours its pin on Intel CPUs only (other vendors get MKL's own branch), so results are
 reproducible within a CPU vendor; `MKL_CBWR=COMPATIBLE` is MKL's portable branch, at 1.4–2×
-the GEMM time (benchmarks/bench_mkl_branch.py) and 1.9× the demo's time (README). Results record the machine (`cgisnet.io.machine`).
+the GEMM time (benchmarks/bench_mkl_branch.py) and 1.9× the demo's time (README). Results
+record the machine (`cgisnet.io.machine`).
 """
 
 import os

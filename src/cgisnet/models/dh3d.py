@@ -303,16 +303,9 @@ class IndoorDH3DDescriber(PointDescriber):
 
     descriptor = "the network's output (it ends in an L2 of its own)"
     l2_normalise = False
-
-    def __init__(
-        self,
-        net: IndoorDH3D,
-        name: str = DH3D_NAME,
-        provenance: str = "untrained (random initialisation)",
-        settings: dict[str, Any] | None = None,
-        batch_size: int = 4,
-    ) -> None:
-        super().__init__(net, name, provenance, settings, batch_size)
+    default_name = DH3D_NAME
+    default_provenance = "untrained (random initialisation)"
+    default_batch_size = 4
 
     def prepare(self, cloud: Cloud, key: str | None) -> np.ndarray:
         return dh3d_points(cloud, key, self.cfg)

@@ -143,16 +143,7 @@ class MinkLoc3DDescriber(PointDescriber):
     matter to it (quantisation is order-free either way)."""
 
     descriptor = "the network's GeM output, L2-normalised (the net has no final L2)"
-
-    def __init__(
-        self,
-        net: MinkFPNGeM,
-        name: str = "MinkLoc3D",
-        provenance: str = "untrained (random init)",
-        settings: dict[str, Any] | None = None,
-        batch_size: int = 8,
-    ) -> None:
-        super().__init__(net, name, provenance, settings, batch_size)
+    default_name = "MinkLoc3D"
 
     def prepare(self, cloud: Cloud, key: str | None) -> np.ndarray:
         return fixed_points(self.cfg, cloud, key)

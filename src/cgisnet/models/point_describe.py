@@ -73,18 +73,26 @@ class PointDescriber:
     """How the descriptor is made, as `config()` records it."""
     l2_normalise = True
     """Whether the loop L2-normalises the network's rows (False: the net ends in its own L2)."""
+    default_name = "point network"
+    """`name` when none is given (each method's own name)."""
+    default_provenance = "untrained (random init)"
+    """`provenance` when none is given."""
+    default_batch_size = 8
+    """Clouds per forward pass when none is given."""
 
     def __init__(
         self,
         net: nn.Module,
-        name: str,
-        provenance: str = "untrained (random init)",
+        name: str | None = None,
+        provenance: str | None = None,
         settings: dict[str, Any] | None = None,
-        batch_size: int = 8,
+        batch_size: int | None = None,
     ) -> None:
-        self.net, self.cfg, self.name, self.batch_size = net, net.cfg, name, batch_size
+        self.net, self.cfg = net, net.cfg
+        self.name = self.default_name if name is None else name
+        self.batch_size = self.default_batch_size if batch_size is None else batch_size
         self.reads = net.cfg.reads
-        self.provenance = provenance
+        self.provenance = self.default_provenance if provenance is None else provenance
         self.settings = {**self.model_settings(), **(settings or {})}
 
     @property

@@ -269,15 +269,7 @@ def model_settings(cfg: PointNetVLADConfig) -> dict[str, Any]:
 class PointNetVLADDescriber(PointDescriber):
     """A `PointNetVLAD` behind the describer contract (`PointDescriber`)."""
 
-    def __init__(
-        self,
-        net: PointNetVLAD,
-        name: str = "PointNetVLAD",
-        provenance: str = "untrained (random init)",
-        settings: dict[str, Any] | None = None,
-        batch_size: int = 8,
-    ) -> None:
-        super().__init__(net, name, provenance, settings, batch_size)
+    default_name = "PointNetVLAD"
 
     def prepare(self, cloud: Cloud, key: str | None) -> np.ndarray:
         return prepare_points(self.cfg, cloud, key)
