@@ -37,16 +37,33 @@ BENCH = PipelineConfig(
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_pipeline_arguments(parser, BENCH)
-    parser.add_argument("--scans", type=Path, default=None,
-                        help="a ScanNet-layout folder to use instead of the generated world")  # fmt: skip
-    parser.add_argument("--ablations", nargs="*", default=[], choices=ABLATIONS,
-                        help="further stage-2 variants, each a step of its own")  # fmt: skip
-    parser.add_argument("--results-md", type=Path, default=BENCH.results_md,
-                        help=f"results document to write (default {BENCH.results_md})")  # fmt: skip
+    parser.add_argument(
+        "--scans",
+        type=Path,
+        default=None,
+        help="a ScanNet-layout folder to use instead of the generated world",
+    )
+    parser.add_argument(
+        "--ablations",
+        nargs="*",
+        default=[],
+        choices=ABLATIONS,
+        help="further stage-2 variants, each a step of its own",
+    )
+    parser.add_argument(
+        "--results-md",
+        type=Path,
+        default=BENCH.results_md,
+        help=f"results document to write (default {BENCH.results_md})",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = replace(pipeline_config(args, BENCH), scans=args.scans,
-                  ablations=tuple(args.ablations), results_md=args.results_md)  # fmt: skip
+    cfg = replace(
+        pipeline_config(args, BENCH),
+        scans=args.scans,
+        ablations=tuple(args.ablations),
+        results_md=args.results_md,
+    )
     run_pipeline(cfg)
     return 0

@@ -57,10 +57,13 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     parser.add_argument(
-        "--threads", type=int, default=DEFAULT_THREADS, metavar="N",
+        "--threads",
+        type=int,
+        default=DEFAULT_THREADS,
+        metavar="N",
         help=f"torch CPU threads outside the training loops (default {DEFAULT_THREADS}; "
         "training uses its config's loop.num_threads)",
-    )  # fmt: skip
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)

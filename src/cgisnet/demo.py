@@ -13,8 +13,9 @@ from pathlib import Path
 
 from cgisnet.pipeline import PipelineConfig, run_pipeline
 
-DEMO = PipelineConfig(out=Path("demo"), title="demo", no_semantics_preset=None,
-                      point_baselines=("pointnetvlad:demo",))  # fmt: skip
+DEMO = PipelineConfig(
+    out=Path("demo"), title="demo", no_semantics_preset=None, point_baselines=("pointnetvlad:demo",)
+)
 """The demo: 10 scenes × 3 scans, the `demo` presets of both stages, CGiS-Net against SIFT + BoW
 (the `demo` vocabulary), PointNetVLAD (`demo` preset, on the builder's 4,096-point clouds cut to
 256), the histogram and random descriptors (≤ 15 minutes on 2 cores). The w/o-semantics
@@ -44,10 +45,13 @@ def add_pipeline_arguments(parser: argparse.ArgumentParser, d: PipelineConfig) -
         help="vocabulary preset of the SIFT + BoW baseline ('none' to skip)",
     )
     parser.add_argument(
-        "--point-baselines", nargs="*", default=list(d.point_baselines), metavar="METHOD:PRESET",
+        "--point-baselines",
+        nargs="*",
+        default=list(d.point_baselines),
+        metavar="METHOD:PRESET",
         help="point-cloud baselines to train and evaluate too, as METHOD:PRESET of train-point "
         f"(default: {' '.join(d.point_baselines) or 'none'}; the flag alone: none)",
-    )  # fmt: skip
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -56,8 +60,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def pipeline_config(args: argparse.Namespace, base: PipelineConfig) -> PipelineConfig:
     """`base` with the flags' values."""
-    names = ("out", "scenes", "scans_per_scene", "seed", "workers", "crop", "device",
-             "stage1_preset", "stage2_preset", "no_semantics_preset", "sift_bow_preset")  # fmt: skip
+    names = (
+        "out",
+        "scenes",
+        "scans_per_scene",
+        "seed",
+        "workers",
+        "crop",
+        "device",
+        "stage1_preset",
+        "stage2_preset",
+        "no_semantics_preset",
+        "sift_bow_preset",
+    )
     values = {n: getattr(args, n) for n in names}
     for optional in ("no_semantics_preset", "sift_bow_preset"):
         if str(values[optional]).lower() == "none":

@@ -108,8 +108,15 @@ class _Timer:
             s = self.steps
             s.seconds[self.name] = time.perf_counter() - self.start
             s.cpu_seconds[self.name] = cpu_seconds() - self.start_cpu
-            log.info("%s %d/%d: %s done in %.0f s (CPU %.0f s)", s.title, s.number, s.total,
-                     self.name, s.seconds[self.name], s.cpu_seconds[self.name])  # fmt: skip
+            log.info(
+                "%s %d/%d: %s done in %.0f s (CPU %.0f s)",
+                s.title,
+                s.number,
+                s.total,
+                self.name,
+                s.seconds[self.name],
+                s.cpu_seconds[self.name],
+            )
 
 
 def _preset(presets: dict, name: str, what: str):
@@ -153,13 +160,24 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     world = cfg.scans if cfg.scans is not None else out / "world"
     build = out / "scannetpr"
     points = point_runs(cfg)
-    steps = _Steps(cfg.title, 5 + len(runs) + len(cfg.splits) + bool(cfg.results_md)
-                   + bool(cfg.sift_bow_preset) + len(points))  # fmt: skip
+    steps = _Steps(
+        cfg.title,
+        5
+        + len(runs)
+        + len(cfg.splits)
+        + bool(cfg.results_md)
+        + bool(cfg.sift_bow_preset)
+        + len(points),
+    )
     start, start_cpu = time.perf_counter(), cpu_seconds()
     with steps("synthetic world" if cfg.scans is None else f"scans from {cfg.scans}"):
         if cfg.scans is None:
-            synth = SynthConfig(scenes=cfg.scenes, scans_per_scene=cfg.scans_per_scene,
-                                seed=cfg.seed, workers=cfg.workers)  # fmt: skip
+            synth = SynthConfig(
+                scenes=cfg.scenes,
+                scans_per_scene=cfg.scans_per_scene,
+                seed=cfg.seed,
+                workers=cfg.workers,
+            )
             generate_world(synth, world)
         elif not cfg.scans.is_dir():
             raise ConfigError(f"--scans {cfg.scans}: not a folder")
@@ -167,8 +185,11 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         # The point baselines' clouds only when a method of the run reads them: each kind adds
         # ~20 % to the per-scan step. `cgisnet build` makes both by default.
         kinds = point_inputs(points)
-        build_cfg = replace(BUILD_PRESETS[cfg.crop], points4096="points4096" in kinds,
-                            points8192="points8192" in kinds)  # fmt: skip
+        build_cfg = replace(
+            BUILD_PRESETS[cfg.crop],
+            points4096="points4096" in kinds,
+            points8192="points8192" in kinds,
+        )
         report = run_build(world, build, build_cfg, workers=cfg.workers)
         log.info("%s", format_summary(report, build))
     checkpoints = _train(cfg, build, runs, steps)
@@ -185,11 +206,20 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         with steps("results document"):
             from cgisnet.report.results_doc import write_results_doc
 
-            write_results_doc(cfg.results_md, results, {m: out / "runs" / m for m in runs},
-                              dict(steps.seconds), _about(cfg, runs, build))  # fmt: skip
+            write_results_doc(
+                cfg.results_md,
+                results,
+                {m: out / "runs" / m for m in runs},
+                dict(steps.seconds),
+                _about(cfg, runs, build),
+            )
     _summary(cfg, results, report_md, time.perf_counter() - start, cpu_seconds() - start_cpu)
-    return {"results": results, "seconds": steps.seconds, "cpu_seconds": steps.cpu_seconds,
-            "report": report_md}  # fmt: skip
+    return {
+        "results": results,
+        "seconds": steps.seconds,
+        "cpu_seconds": steps.cpu_seconds,
+        "report": report_md,
+    }
 
 
 def _train(cfg: PipelineConfig, build: Path, runs: dict[str, str], steps: _Steps) -> dict:
@@ -225,8 +255,10 @@ def point_runs(cfg: PipelineConfig) -> dict[str, str]:
     for entry in cfg.point_baselines:
         method, _, preset = entry.partition(":")
         if method not in METHODS:
-            raise ConfigError(f"point baseline {entry!r}: unknown method {method!r}; choose "
-                              f"from {', '.join(sorted(METHODS))}")  # fmt: skip
+            raise ConfigError(
+                f"point baseline {entry!r}: unknown method {method!r}; choose "
+                f"from {', '.join(sorted(METHODS))}"
+            )
         preset = preset or METHODS[method].default_preset
         _preset(METHODS[method].presets, preset, f"{method}")
         runs[method] = preset
@@ -240,8 +272,9 @@ def point_inputs(points: dict[str, str]) -> set[str]:
     return {METHODS[m].reads(METHODS[m].presets[p].model) for m, p in points.items()}
 
 
-def _point_baselines(cfg: PipelineConfig, build: Path, points: dict[str, str],
-                     steps: _Steps) -> dict[str, str]:  # fmt: skip
+def _point_baselines(
+    cfg: PipelineConfig, build: Path, points: dict[str, str], steps: _Steps
+) -> dict[str, str]:
     """Train each point baseline (resumed / kept like the stages); method → its best.pt."""
     from cgisnet.train.cli_point import METHODS
     from cgisnet.train.point_baseline import train_point_baseline
@@ -250,8 +283,14 @@ def _point_baselines(cfg: PipelineConfig, build: Path, points: dict[str, str],
     for method, preset in points.items():
         with steps(f"{method} ({preset})"):
             run = cfg.out / "runs" / method
-            train_point_baseline(METHODS[method], build, run, METHODS[method].presets[preset],
-                                 cfg.device, progress=False)  # fmt: skip
+            train_point_baseline(
+                METHODS[method],
+                build,
+                run,
+                METHODS[method].presets[preset],
+                cfg.device,
+                progress=False,
+            )
         trained[method] = str(run / "best.pt")
     return trained
 
@@ -280,10 +319,13 @@ def _evaluate(cfg: PipelineConfig, build: Path, methods: dict, steps: _Steps) ->
             for name, spec in methods.items():
                 path = folder / (f"{name}.json" if split == "test" else f"{split}/{name}.json")
                 evaluate_split(
-                    build, split, load_describer(spec, cfg.device), path,
+                    build,
+                    split,
+                    load_describer(spec, cfg.device),
+                    path,
                     config={"method_spec": spec},
                     checkpoint=spec if is_checkpoint_spec(spec) else None,
-                )  # fmt: skip
+                )
                 results.setdefault(split, {})[name] = path
     return results
 
@@ -293,11 +335,15 @@ def _about(cfg: PipelineConfig, runs: dict[str, str], build: Path) -> list[str]:
     from cgisnet.io.manifest import Manifest
 
     manifest = Manifest.read(build)
-    world = (f"the ScanNet-layout folder `{cfg.scans}`" if cfg.scans is not None else
-             f"a generated world of {cfg.scenes} scenes × {cfg.scans_per_scene} scans "
-             f"(seed {cfg.seed})")  # fmt: skip
-    sizes = ", ".join(f"{split} {len(manifest.split_keyframes(split))}"
-                      for split in ("train", "val", "test"))  # fmt: skip
+    world = (
+        f"the ScanNet-layout folder `{cfg.scans}`"
+        if cfg.scans is not None
+        else f"a generated world of {cfg.scenes} scenes × {cfg.scans_per_scene} scans "
+        f"(seed {cfg.seed})"
+    )
+    sizes = ", ".join(
+        f"{split} {len(manifest.split_keyframes(split))}" for split in ("train", "val", "test")
+    )
     return [
         f"- Data: {world}; keyframes per split: {sizes}.",
         f"- Stage 1: preset `{cfg.stage1_preset}`. Stage 2: "
@@ -315,19 +361,24 @@ def _about(cfg: PipelineConfig, runs: dict[str, str], build: Path) -> list[str]:
     ]
 
 
-def _summary(cfg: PipelineConfig, results: dict, report_md: Path, seconds: float,
-             cpu: float) -> None:  # fmt: skip
+def _summary(
+    cfg: PipelineConfig, results: dict, report_md: Path, seconds: float, cpu: float
+) -> None:
     from cgisnet.retrieval.results import read_results
 
     first = cfg.splits[0]
     recalls = {n: read_results(p)["recall_at_k"] for n, p in results[first].items()}
     figures = [str(p) for p in sorted(report_md.parent.rglob("*.png")) if "thumbs" not in p.parts]
     log.info(
-        "%s: done in %.0f s (CPU %.0f s). %s Recall@1: %s. Table: %s, figures: %s", cfg.title,
-        seconds, cpu, first.capitalize(),
-        ", ".join(f"{n} {100 * r['1']:.1f}%" for n, r in recalls.items()), report_md,
+        "%s: done in %.0f s (CPU %.0f s). %s Recall@1: %s. Table: %s, figures: %s",
+        cfg.title,
+        seconds,
+        cpu,
+        first.capitalize(),
+        ", ".join(f"{n} {100 * r['1']:.1f}%" for n, r in recalls.items()),
+        report_md,
         ", ".join(figures),
-    )  # fmt: skip
+    )
     if cfg.results_md is not None:
         log.info("%s: results document %s", cfg.title, cfg.results_md)
     print(report_md.read_text())

@@ -47,10 +47,19 @@ from cgisnet.io.config import config_from_dict, config_to_dict
 from cgisnet.io.errors import ConfigError, FormatError, InputError, MissingInputError
 
 __all__ = [
-    "FORMAT", "PRESETS", "SiftBowConfig", "SiftBowDescriptor", "Vocabulary", "bow_vector",
-    "choose_images", "learn_vocabulary", "load_sift_bow", "read_vocabulary", "save_vocabulary",
+    "FORMAT",
+    "PRESETS",
+    "SiftBowConfig",
+    "SiftBowDescriptor",
+    "Vocabulary",
+    "bow_vector",
+    "choose_images",
+    "learn_vocabulary",
+    "load_sift_bow",
+    "read_vocabulary",
+    "save_vocabulary",
     "sift_descriptors",
-]  # fmt: skip
+]
 
 log = logging.getLogger(__name__)
 
@@ -95,8 +104,11 @@ class SiftBowDescriptor:
             vector = bow_vector(assign_words(self._index, desc), self.vocabulary.idf)
             if not vector.any():
                 self.images_without_words += 1
-                log.warning("SIFT + BoW: image %s has %s: its descriptor is the zero vector",
-                            where, "no keypoint" if len(desc) == 0 else "only idf-0 words")  # fmt: skip
+                log.warning(
+                    "SIFT + BoW: image %s has %s: its descriptor is the zero vector",
+                    where,
+                    "no keypoint" if len(desc) == 0 else "only idf-0 words",
+                )
             out[row] = vector
         return out
 
@@ -163,9 +175,20 @@ def save_vocabulary(path: str | Path, vocabulary: Vocabulary) -> Path:
 # a damaged header naming a compression, version or encryption zipfile does not support
 # (NotImplementedError, RuntimeError), a bad `.npy` header or an object array refused by
 # allow_pickle=False (ValueError), a header numpy cannot tokenise, a shape too large to allocate.
-_UNREADABLE = (ValueError, OSError, EOFError, KeyError, NotImplementedError, RuntimeError,
-               SyntaxError, MemoryError, tokenize.TokenError, zipfile.BadZipFile, zlib.error,
-               lzma.LZMAError)  # fmt: skip
+_UNREADABLE = (
+    ValueError,
+    OSError,
+    EOFError,
+    KeyError,
+    NotImplementedError,
+    RuntimeError,
+    SyntaxError,
+    MemoryError,
+    tokenize.TokenError,
+    zipfile.BadZipFile,
+    zlib.error,
+    lzma.LZMAError,
+)
 
 
 def _member(npz: Any, path: Path, name: str, expected: str) -> np.ndarray:
@@ -228,22 +251,29 @@ def read_vocabulary(path: str | Path) -> Vocabulary:
             raise FormatError(path, "config", "a valid SiftBowConfig", str(exc)) from None
         provenance = _json_object(npz, path, "provenance", "a JSON object")
         k = cfg.vocabulary_size
-        centroids = _array(npz, path, "centroids", (k, SIFT_DIM), "f",
-                           f"({k}, {SIFT_DIM}) finite floats")  # fmt: skip
+        centroids = _array(
+            npz, path, "centroids", (k, SIFT_DIM), "f", f"({k}, {SIFT_DIM}) finite floats"
+        )
         n = int(_array(npz, path, "n_documents", (), "iu", "an integer >= 1"))
         if n < 1:
             raise FormatError(path, "n_documents", "an integer >= 1", str(n))
         df = _array(npz, path, "document_frequency", (k,), "iu", f"({k},) integers in [0, {n}]")
         if df.size and (df.min() < 0 or df.max() > n):
-            raise FormatError(path, "document_frequency", f"integers in [0, {n}]",
-                              f"values in [{df.min()}, {df.max()}]")  # fmt: skip
+            raise FormatError(
+                path,
+                "document_frequency",
+                f"integers in [0, {n}]",
+                f"values in [{df.min()}, {df.max()}]",
+            )
         idf = _array(npz, path, "idf", (k,), "f", f"({k},) finite floats")
         expected_idf = inverse_document_frequency(df, n)
         if not np.allclose(idf, expected_idf, rtol=0, atol=1e-9):
-            raise FormatError(path, "idf", "log(n_documents / max(document_frequency, 1))",
-                              "other values")  # fmt: skip
-    return Vocabulary(cfg, centroids.astype(np.float32), df.astype(np.int64), n,
-                      expected_idf, provenance)  # fmt: skip
+            raise FormatError(
+                path, "idf", "log(n_documents / max(document_frequency, 1))", "other values"
+            )
+    return Vocabulary(
+        cfg, centroids.astype(np.float32), df.astype(np.int64), n, expected_idf, provenance
+    )
 
 
 def load_sift_bow(path: str | Path) -> SiftBowDescriptor:

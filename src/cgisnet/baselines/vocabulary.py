@@ -153,10 +153,12 @@ def raw_sift(image_rgb: np.ndarray, cfg: SiftBowConfig) -> np.ndarray:
         shrink = cfg.image_width * cfg.image_height < grey.shape[0] * grey.shape[1]
         grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
     sift = cv2.SIFT_create(
-        nfeatures=cfg.max_keypoints, nOctaveLayers=cfg.octave_layers,
-        contrastThreshold=cfg.contrast_threshold, edgeThreshold=cfg.edge_threshold,
+        nfeatures=cfg.max_keypoints,
+        nOctaveLayers=cfg.octave_layers,
+        contrastThreshold=cfg.contrast_threshold,
+        edgeThreshold=cfg.edge_threshold,
         sigma=cfg.sigma,
-    )  # fmt: skip
+    )
     _, desc = sift.detectAndCompute(grey, None)
     if desc is None or len(desc) == 0:
         return np.zeros((0, SIFT_DIM), np.float32)
@@ -278,13 +280,23 @@ def learn_vocabulary(
     features_s = time.perf_counter() - start
 
     k = cfg.vocabulary_size
-    log.info("k-means: %d descriptors of %d images -> %d words, %d iterations", len(x),
-             n_images, k, cfg.kmeans_iterations)  # fmt: skip
+    log.info(
+        "k-means: %d descriptors of %d images -> %d words, %d iterations",
+        len(x),
+        n_images,
+        k,
+        cfg.kmeans_iterations,
+    )
     kmeans = faiss.Kmeans(
-        SIFT_DIM, k, niter=cfg.kmeans_iterations, seed=cfg.seed, verbose=False,
+        SIFT_DIM,
+        k,
+        niter=cfg.kmeans_iterations,
+        seed=cfg.seed,
+        verbose=False,
         # Our own seeded draw caps the sample: faiss must neither subsample it nor warn.
-        min_points_per_centroid=1, max_points_per_centroid=-(-len(x) // k),
-    )  # fmt: skip
+        min_points_per_centroid=1,
+        max_points_per_centroid=-(-len(x) // k),
+    )
     kmeans.train(x)
     centroids = np.ascontiguousarray(kmeans.centroids, np.float32).reshape(k, SIFT_DIM)
     kmeans_s = time.perf_counter() - start - features_s

@@ -56,9 +56,11 @@ class SegmentationClouds(torch.utils.data.Dataset):
     """Stored clouds (keyframes or `SegmentationCloud`s, in the given order) as stage-1 samples."""
 
     def __init__(
-        self, manifest: Manifest, keyframes: Sequence[Keyframe | SegmentationCloud],
+        self,
+        manifest: Manifest,
+        keyframes: Sequence[Keyframe | SegmentationCloud],
         pipeline: InputPipeline,
-    ) -> None:  # fmt: skip
+    ) -> None:
         self.manifest = manifest
         self.keyframes = list(keyframes)
         self.pipeline = pipeline

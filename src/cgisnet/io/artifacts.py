@@ -133,15 +133,17 @@ class SegmentationCloud:
 
 def segmentation_clouds(doc: Any, path: Path) -> list[SegmentationCloud]:
     doc = require_format(doc, path, SEGMENTATION_FORMAT)
-    clouds = checked_list(doc.get("clouds"), path, "clouds",
-                          "a list of {id, scan, frame, cloud, num_points}")  # fmt: skip
+    clouds = checked_list(
+        doc.get("clouds"), path, "clouds", "a list of {id, scan, frame, cloud, num_points}"
+    )
     return [_segmentation_cloud(c, path, f"clouds[{n}]") for n, c in enumerate(clouds)]
 
 
 def _segmentation_cloud(entry: Any, path: Path, where: str) -> SegmentationCloud:
     if not isinstance(entry, Mapping):
-        raise FormatError(path, where, "an object {id, scan, frame, cloud, num_points}",
-                          shown(entry))  # fmt: skip
+        raise FormatError(
+            path, where, "an object {id, scan, frame, cloud, num_points}", shown(entry)
+        )
 
     def get(key: str) -> Any:
         return field_of(entry, key, path, where)
@@ -244,8 +246,9 @@ class PlaceTuples(_JsonArtifact):
         scans = doc.get("scans")
         if not isinstance(scans, Mapping):
             raise FormatError(path, "scans", "an object {scan: {scene, frames, positives, ...}}")
-        order = checked_list(doc.get("scan_order", list(scans)), path, "scan_order",
-                             "a list of scan ids")  # fmt: skip
+        order = checked_list(
+            doc.get("scan_order", list(scans)), path, "scan_order", "a list of scan ids"
+        )
         parsed = {}
         for k, scan in enumerate(order):
             scan = checked_str(scan, path, f"scan_order[{k}]")

@@ -275,11 +275,13 @@ def field_help(
             preset_value = json.dumps(config_to_dict(getattr(preset[1], f.name)))
             if preset_value != value:
                 in_preset = f", preset {preset[0]}: {preset_value}"
-        lines.append(f"{prefix}{f.name} ({type_name.replace('typing.', '')}, "
-                     f"default {value}{in_preset})")  # fmt: skip
+        lines.append(
+            f"{prefix}{f.name} ({type_name.replace('typing.', '')}, default {value}{in_preset})"
+        )
         if docs.get(f.name):
-            lines.append(textwrap.fill(docs[f.name], 96, initial_indent="    ",
-                                       subsequent_indent="    "))  # fmt: skip
+            lines.append(
+                textwrap.fill(docs[f.name], 96, initial_indent="    ", subsequent_indent="    ")
+            )
     return "\n".join(lines)
 
 

@@ -210,8 +210,12 @@ def _check_unique_ids(keyframes: tuple[Keyframe, ...], path: Path) -> None:
     first: dict[str, int] = {}
     for n, kf in enumerate(keyframes):
         if kf.id in first:
-            raise FormatError(path, f"keyframes[{n}].id", "a unique keyframe id",
-                              f"{kf.id!r}, also keyframes[{first[kf.id]}]")  # fmt: skip
+            raise FormatError(
+                path,
+                f"keyframes[{n}].id",
+                "a unique keyframe id",
+                f"{kf.id!r}, also keyframes[{first[kf.id]}]",
+            )
         first[kf.id] = n
 
 

@@ -79,8 +79,10 @@ def batch_hard_triplet_loss(
     """The loss of descriptors `x` (B, D) with boolean (B, B) masks (module docstring)."""
     b = x.shape[0]
     if x.ndim != 2 or positive_mask.shape != (b, b) or negative_mask.shape != (b, b):
-        raise ValueError(f"expected x (B, D) and (B, B) masks, got {tuple(x.shape)}, "
-                         f"{tuple(positive_mask.shape)}, {tuple(negative_mask.shape)}")  # fmt: skip
+        raise ValueError(
+            f"expected x (B, D) and (B, B) masks, got {tuple(x.shape)}, "
+            f"{tuple(positive_mask.shape)}, {tuple(negative_mask.shape)}"
+        )
     if bool((positive_mask & negative_mask).any()):
         raise ValueError("a pair cannot be both positive and negative")
     pos_mask = positive_mask.to(device=x.device, dtype=torch.bool)

@@ -82,14 +82,19 @@ def _check_digest(path: Path, state: dict[str, Any]) -> None:
     """Pop the stored digest from `state` and compare it with the contents' own."""
     stored = state.pop(DIGEST_FIELD, None)
     if stored is None:
-        log.warning("%s: no digest (written by an older cgisnet): its contents are not checked",
-                    path)  # fmt: skip
+        log.warning(
+            "%s: no digest (written by an older cgisnet): its contents are not checked", path
+        )
         return
     if not isinstance(stored, str):
         raise FormatError(path, DIGEST_FIELD, "a sha256 hex string", type(stored).__name__)
     if state_digest(state) != stored:
-        raise FormatError(path, DIGEST_FIELD, f"sha256 {stored[:16]}… of the stored tensors and "
-                          "data", "a different digest (the file is corrupt)")  # fmt: skip
+        raise FormatError(
+            path,
+            DIGEST_FIELD,
+            f"sha256 {stored[:16]}… of the stored tensors and data",
+            "a different digest (the file is corrupt)",
+        )
 
 
 def state_digest(state: Any) -> str:
@@ -204,11 +209,17 @@ def cgisnet_from_state(
     """(network, input pipeline, method name) of `place_checkpoint_fields` as stored."""
     if state.get("kind") != PLACE_CHECKPOINT_KIND:
         raise FormatError(
-            source, "kind", f"a stage-2 (place) checkpoint {PLACE_CHECKPOINT_KIND!r}",
+            source,
+            "kind",
+            f"a stage-2 (place) checkpoint {PLACE_CHECKPOINT_KIND!r}",
             repr(state.get("kind")),
-        )  # fmt: skip
-    _require(state, source, ("encoder", "head", "kpconv_config", "head_config", "input_config"),
-             "stage-2")  # fmt: skip
+        )
+    _require(
+        state,
+        source,
+        ("encoder", "head", "kpconv_config", "head_config", "input_config"),
+        "stage-2",
+    )
     kpconv = kpconv_config_of(state, source)
     encoder = _built(source, "kpconv_config", lambda: make_encoder(kpconv))
     _load_state(encoder, state["encoder"], source, "encoder")

@@ -13,27 +13,47 @@ from cgisnet.kpconv.blocks import parse_block_name
 from cgisnet.kpconv.pyramid import PyramidConfig
 
 PAPER_ENCODER: tuple[str, ...] = (
-    "simple", "resnetb", "resnetb_strided",
-    "resnetb", "resnetb", "resnetb_strided",
-    "resnetb_deformable", "resnetb_deformable", "resnetb_deformable_strided",
-    "resnetb_deformable", "resnetb_deformable", "resnetb_deformable_strided",
-    "resnetb_deformable", "resnetb_deformable",
-)  # fmt: skip
+    "simple",
+    "resnetb",
+    "resnetb_strided",
+    "resnetb",
+    "resnetb",
+    "resnetb_strided",
+    "resnetb_deformable",
+    "resnetb_deformable",
+    "resnetb_deformable_strided",
+    "resnetb_deformable",
+    "resnetb_deformable",
+    "resnetb_deformable_strided",
+    "resnetb_deformable",
+    "resnetb_deformable",
+)
 """The 14 encoder blocks of SPEC A.1 (train_ScannetSLAM.py)."""
 
 PAPER_DECODER: tuple[str, ...] = (
-    "nearest_upsample", "unary", "nearest_upsample", "unary",
-    "nearest_upsample", "unary", "nearest_upsample", "unary",
-)  # fmt: skip
+    "nearest_upsample",
+    "unary",
+    "nearest_upsample",
+    "unary",
+    "nearest_upsample",
+    "unary",
+    "nearest_upsample",
+    "unary",
+)
 """The 8 decoder blocks of SPEC A.1."""
 
 SMALL_ENCODER: tuple[str, ...] = (
-    "simple", "resnetb", "resnetb_strided",
-    "resnetb", "resnetb_strided",
-    "resnetb", "resnetb_strided",
-    "resnetb", "resnetb_strided",
+    "simple",
+    "resnetb",
+    "resnetb_strided",
+    "resnetb",
+    "resnetb_strided",
+    "resnetb",
+    "resnetb_strided",
+    "resnetb",
+    "resnetb_strided",
     "resnetb_deformable",
-)  # fmt: skip
+)
 """Five levels, one block per level, rigid except the bottleneck (exercises the offsets)."""
 
 

@@ -104,8 +104,16 @@ class IndoorDH3DConfig:
     """Context gating after NetVLAD's FC."""
 
     def __post_init__(self) -> None:
-        widths = (self.init_dim, self.stage1_dim, self.stage2_dim, self.local_dim,
-                  self.global_dim, self.attention_dim, self.num_clusters, self.output_dim)  # fmt: skip
+        widths = (
+            self.init_dim,
+            self.stage1_dim,
+            self.stage2_dim,
+            self.local_dim,
+            self.global_dim,
+            self.attention_dim,
+            self.num_clusters,
+            self.output_dim,
+        )
         if min(widths) < 1 or self.neighbours < 1 or self.se_reduction < 1:
             raise ValueError("widths, clusters, neighbours and se_reduction must be >= 1")
         for name in ("stage1_dim", "stage2_dim"):
@@ -216,8 +224,14 @@ class DH3DGlobalHead(nn.Module):
         self.assemble = FlexStack((cfg.local_dim, cfg.global_dim))
         self.attention = UnitConv(cfg.global_dim, cfg.attention_dim)
         self.attention_out = nn.Linear(cfg.attention_dim, 1)
-        self.netvlad = NetVLADLoupe(cfg.global_dim, cfg.num_clusters, cfg.output_dim,
-                                    gating=cfg.gating, add_batch_norm=True, final_l2=True)  # fmt: skip
+        self.netvlad = NetVLADLoupe(
+            cfg.global_dim,
+            cfg.num_clusters,
+            cfg.output_dim,
+            gating=cfg.gating,
+            add_batch_norm=True,
+            final_l2=True,
+        )
 
     def point_features(self, local: torch.Tensor, graph: PointGraph):
         """(B, N, global_dim) features and (B, N) attention weights."""
@@ -253,8 +267,9 @@ class IndoorDH3D(nn.Module):
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         cfg = self.cfg
         if points.ndim != 3 or points.shape[1:] != (cfg.num_points, cfg.in_dim):
-            raise ValueError(f"expected points (B, {cfg.num_points}, {cfg.in_dim}), "
-                             f"got {tuple(points.shape)}")  # fmt: skip
+            raise ValueError(
+                f"expected points (B, {cfg.num_points}, {cfg.in_dim}), got {tuple(points.shape)}"
+            )
         graph = self.graph(points)
         return self.head(self.backbone(points, graph), graph)
 
@@ -312,10 +327,15 @@ class IndoorDH3DDescriber(PointDescriber):
 
     def model_settings(self) -> dict[str, Any]:
         cfg = self.cfg
-        return {"reads": cfg.reads, "points": cfg.num_points,
-                "input": "xyz+rgb/255" if cfg.use_colour else "xyz",
-                "k": cfg.neighbours, "fps": cfg.global_points, "clusters": cfg.num_clusters,
-                "dim": cfg.output_dim}  # fmt: skip
+        return {
+            "reads": cfg.reads,
+            "points": cfg.num_points,
+            "input": "xyz+rgb/255" if cfg.use_colour else "xyz",
+            "k": cfg.neighbours,
+            "fps": cfg.global_points,
+            "clusters": cfg.num_clusters,
+            "dim": cfg.output_dim,
+        }
 
 
 def dh3d_checkpoint_fields(

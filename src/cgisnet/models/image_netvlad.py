@@ -90,11 +90,14 @@ class ImageNetVLADConfig:
         if self.reduction_dim is not None and self.reduction_dim < 1:
             raise ValueError(f"reduction_dim must be >= 1 or null, got {self.reduction_dim}")
         if self.trunk_weights not in TRUNK_WEIGHTS:
-            raise ValueError(f"trunk_weights must be one of {TRUNK_WEIGHTS}, "
-                             f"got {self.trunk_weights!r}")  # fmt: skip
+            raise ValueError(
+                f"trunk_weights must be one of {TRUNK_WEIGHTS}, got {self.trunk_weights!r}"
+            )
         if self.trunk_trainable_from is not None and self.trunk_trainable_from not in conv_names():
-            raise ValueError(f"trunk_trainable_from must be null or one of {conv_names()}, "
-                             f"got {self.trunk_trainable_from!r}")  # fmt: skip
+            raise ValueError(
+                f"trunk_trainable_from must be null or one of {conv_names()}, "
+                f"got {self.trunk_trainable_from!r}"
+            )
 
     @property
     def vlad_dim(self) -> int:
@@ -137,14 +140,17 @@ class ImageNetVLAD(nn.Module):
         c = np.asarray(centroids, np.float64)
         x = np.asarray(descriptors, np.float64)
         if c.shape != (self.num_clusters, self.dim) or x.ndim != 2 or x.shape[1] != self.dim:
-            raise ValueError(f"need ({self.num_clusters}, {self.dim}) centroids and (N, {self.dim})"
-                             f" descriptors, got {c.shape} and {x.shape}")  # fmt: skip
+            raise ValueError(
+                f"need ({self.num_clusters}, {self.dim}) centroids and (N, {self.dim})"
+                f" descriptors, got {c.shape} and {x.shape}"
+            )
         unit = c / np.linalg.norm(c, axis=1, keepdims=True)
         top2 = np.sort(x @ unit.T, axis=1)[:, -2:]  # (N, 2): second largest, largest
         gap = float(np.mean(top2[:, 1] - top2[:, 0]))
         alpha = float(-np.log(0.01) / max(gap, 1e-12))
-        self.assignment.weight.copy_(torch.from_numpy(alpha * unit).to(self.assignment.weight)[
-            :, :, None, None])  # fmt: skip
+        self.assignment.weight.copy_(
+            torch.from_numpy(alpha * unit).to(self.assignment.weight)[:, :, None, None]
+        )
         self.centroids.copy_(torch.from_numpy(c).to(self.centroids))
         return alpha
 
@@ -226,8 +232,13 @@ class ImageNetVLADDescriber:
 
     reads = "images"
 
-    def __init__(self, net: ImageNetVLADNet, name: str, training: dict[str, Any] | None = None,
-                 batch_size: int = 16) -> None:  # fmt: skip
+    def __init__(
+        self,
+        net: ImageNetVLADNet,
+        name: str,
+        training: dict[str, Any] | None = None,
+        batch_size: int = 16,
+    ) -> None:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         self.net, self.name, self.batch_size = net, name, batch_size
@@ -247,8 +258,9 @@ class ImageNetVLADDescriber:
         out = []
         try:
             for start in range(0, len(images), self.batch_size):
-                x = prepare_images(images[start : start + self.batch_size], self.net.cfg.image_size,
-                                   device)  # fmt: skip
+                x = prepare_images(
+                    images[start : start + self.batch_size], self.net.cfg.image_size, device
+                )
                 out.append(self.net(x).float().cpu().numpy())
         finally:
             self.net.train(was_training)
@@ -264,10 +276,14 @@ class ImageNetVLADDescriber:
         trunk = (
             f"VGG16-HED weights of {src.get('package', '?')} {src.get('version', '')} "
             f"({src.get('licence', '?')} licence; an edge-detection fine-tune of ImageNet VGG16)"
-            if self.net.cfg.trunk_weights == "hed" else "a randomly initialised VGG16"
-        )  # fmt: skip
-        frozen = ("frozen trunk" if t.get("trunk_trained_from") is None
-                  else f"trunk trained from {t.get('trunk_trained_from')}")  # fmt: skip
+            if self.net.cfg.trunk_weights == "hed"
+            else "a randomly initialised VGG16"
+        )
+        frozen = (
+            "frozen trunk"
+            if t.get("trunk_trained_from") is None
+            else f"trunk trained from {t.get('trunk_trained_from')}"
+        )
         dataset = Path(str(t.get("dataset", "?"))).name
         epochs = t.get("epochs_trained")
         return (
@@ -329,8 +345,14 @@ def image_netvlad_describer(
 
     if state.get("kind") != IMAGE_NETVLAD_KIND:
         raise FormatError(path, "kind", repr(IMAGE_NETVLAD_KIND), repr(state.get("kind")))
-    kinds = {"method": str, "model_config": dict, "trunk": dict, "head": dict,
-             "trunk_source": dict, "training": dict}  # fmt: skip
+    kinds = {
+        "method": str,
+        "model_config": dict,
+        "trunk": dict,
+        "head": dict,
+        "trunk_source": dict,
+        "training": dict,
+    }
     for field, kind in kinds.items():
         value = state.get(field)
         if not isinstance(value, kind):

@@ -86,18 +86,22 @@ class MinkLoc3DConfig:
         if not (math.isfinite(self.quantization_m) and self.quantization_m > 0):
             raise ValueError(f"quantization_m must be > 0, got {self.quantization_m}")
         if not self.planes or len(self.planes) != len(self.layers):
-            raise ValueError(f"planes and layers need one entry per level, got {self.planes}, "
-                             f"{self.layers}")  # fmt: skip
+            raise ValueError(
+                f"planes and layers need one entry per level, got {self.planes}, {self.layers}"
+            )
         if min(self.planes) < 1 or min(self.layers) < 1:
             raise ValueError(f"planes and layers must be >= 1, got {self.planes}, {self.layers}")
         if not 0 <= self.num_top_down <= len(self.planes):
-            raise ValueError(f"num_top_down must lie in [0, {len(self.planes)}], got "
-                             f"{self.num_top_down}")  # fmt: skip
+            raise ValueError(
+                f"num_top_down must lie in [0, {len(self.planes)}], got {self.num_top_down}"
+            )
         if self.conv0_kernel < 1 or self.conv0_kernel % 2 == 0:
             raise ValueError(f"conv0_kernel must be odd and >= 1, got {self.conv0_kernel}")
         if self.feature_size < 1 or self.output_dim != self.feature_size:
-            raise ValueError(f"output_dim must equal feature_size (GeM keeps the width), got "
-                             f"{self.output_dim} and {self.feature_size}")  # fmt: skip
+            raise ValueError(
+                f"output_dim must equal feature_size (GeM keeps the width), got "
+                f"{self.output_dim} and {self.feature_size}"
+            )
         if not self.gem_p_init > 0 or self.num_points < 1:
             raise ValueError("gem_p_init must be > 0 and num_points >= 1")
         if self.reads not in READS:
@@ -132,10 +136,16 @@ def fixed_points(
 
 def model_settings(cfg: MinkLoc3DConfig) -> dict[str, Any]:
     """The network's main settings, flat (for the report's settings table)."""
-    return {"quantization_m": cfg.quantization_m, "num_points": cfg.num_points,
-            "reads": cfg.reads, "planes": ",".join(map(str, cfg.planes)),
-            "layers": ",".join(map(str, cfg.layers)), "num_top_down": cfg.num_top_down,
-            "conv0_kernel": cfg.conv0_kernel, "output_dim": cfg.output_dim}  # fmt: skip
+    return {
+        "quantization_m": cfg.quantization_m,
+        "num_points": cfg.num_points,
+        "reads": cfg.reads,
+        "planes": ",".join(map(str, cfg.planes)),
+        "layers": ",".join(map(str, cfg.layers)),
+        "num_top_down": cfg.num_top_down,
+        "conv0_kernel": cfg.conv0_kernel,
+        "output_dim": cfg.output_dim,
+    }
 
 
 class MinkLoc3DDescriber(PointDescriber):
@@ -152,8 +162,11 @@ class MinkLoc3DDescriber(PointDescriber):
         return model_settings(self.cfg)
 
     def config(self) -> dict[str, Any]:
-        return {**super().config(), "gem_p": float(self.net.gem.p.detach().cpu()[0]),
-                "backend": "spconv (CPU backward patched: cgisnet.models.spconv_cpu)"}  # fmt: skip
+        return {
+            **super().config(),
+            "gem_p": float(self.net.gem.p.detach().cpu()[0]),
+            "backend": "spconv (CPU backward patched: cgisnet.models.spconv_cpu)",
+        }
 
 
 def minkloc3d_checkpoint_fields(

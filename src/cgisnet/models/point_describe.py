@@ -48,8 +48,9 @@ def describe_point_clouds(
     out = []
     try:
         for start in range(0, len(clouds), batch_size):
-            part = zip(clouds[start : start + batch_size], keys[start : start + batch_size],
-                       strict=True)  # fmt: skip
+            part = zip(
+                clouds[start : start + batch_size], keys[start : start + batch_size], strict=True
+            )
             x = np.stack([prepare(cloud, key) for cloud, key in part])
             desc = net(torch.from_numpy(x).to(device))
             if l2_normalise:
@@ -108,28 +109,42 @@ class PointDescriber:
         return {}
 
     def describe(self, clouds: Sequence[Cloud], keys: Sequence[str] | None = None) -> np.ndarray:
-        return describe_point_clouds(self.net, clouds, keys, self.prepare, self.dim,
-                                     self.batch_size, self.l2_normalise)  # fmt: skip
+        return describe_point_clouds(
+            self.net, clouds, keys, self.prepare, self.dim, self.batch_size, self.l2_normalise
+        )
 
     def config(self) -> dict[str, Any]:
-        return {"method": self.name, "model_config": config_to_dict(self.cfg),
-                "descriptor": self.descriptor, "provenance": self.provenance,
-                "settings": self.settings}  # fmt: skip
+        return {
+            "method": self.name,
+            "model_config": config_to_dict(self.cfg),
+            "descriptor": self.descriptor,
+            "provenance": self.provenance,
+            "settings": self.settings,
+        }
 
 
 def point_checkpoint_fields(
     kind: str, net: nn.Module, cfg: Any, name: str, provenance: str, settings: dict[str, Any]
 ) -> dict[str, Any]:
     """What a point baseline's checkpoint holds to rebuild its describer alone."""
-    return {"kind": kind, "method": name, "model": net.state_dict(),
-            "model_config": config_to_dict(cfg), "provenance": provenance,
-            "settings": dict(settings)}  # fmt: skip
+    return {
+        "kind": kind,
+        "method": name,
+        "model": net.state_dict(),
+        "model_config": config_to_dict(cfg),
+        "provenance": provenance,
+        "settings": dict(settings),
+    }
 
 
 def network_from_state(
-    state: dict[str, Any], path: str | Path, kind: str, label: str, config_cls: type,
+    state: dict[str, Any],
+    path: str | Path,
+    kind: str,
+    label: str,
+    config_cls: type,
     build: Callable[[Any], nn.Module],
-) -> tuple[nn.Module, str, str, dict[str, Any]]:  # fmt: skip
+) -> tuple[nn.Module, str, str, dict[str, Any]]:
     """(network with its weights, method name, provenance, settings) of a checkpoint written
     with `point_checkpoint_fields`; a field that is missing or does not fit is a FormatError
     naming `path` (`label`: the method, as messages name it)."""
@@ -149,6 +164,10 @@ def network_from_state(
         raise FormatError(path, "model", "weights matching model_config", str(exc)[:300]) from exc
     settings = state["settings"]
     if not isinstance(settings, dict) or not isinstance(state["provenance"], str):
-        raise FormatError(path, "settings", "a dict of settings and a provenance string",
-                          f"{type(settings).__name__}, {type(state['provenance']).__name__}")  # fmt: skip
+        raise FormatError(
+            path,
+            "settings",
+            "a dict of settings and a provenance string",
+            f"{type(settings).__name__}, {type(state['provenance']).__name__}",
+        )
     return net, str(state["method"]), state["provenance"], settings

@@ -204,8 +204,9 @@ class PointNetVLAD(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.trunk = PointNetTrunk(cfg.in_channels, cfg.feature_dim, cfg.feature_transform)
-        self.vlad = NetVLADLoupe(cfg.feature_dim, cfg.cluster_size, cfg.output_dim, cfg.gating,
-                                 cfg.add_batch_norm)  # fmt: skip
+        self.vlad = NetVLADLoupe(
+            cfg.feature_dim, cfg.cluster_size, cfg.output_dim, cfg.gating, cfg.add_batch_norm
+        )
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         return self.vlad(self.trunk(points))
@@ -260,10 +261,15 @@ def prepare_points(
 
 def model_settings(cfg: PointNetVLADConfig) -> dict[str, Any]:
     """The network's main settings, flat (for the report's settings table)."""
-    return {"reads": cfg.reads, "num_points": cfg.num_points, "normalise": cfg.normalise,
-            "colour": cfg.use_colour,
-            "feature_transform": cfg.feature_transform, "clusters": cfg.cluster_size,
-            "output_dim": cfg.output_dim}  # fmt: skip
+    return {
+        "reads": cfg.reads,
+        "num_points": cfg.num_points,
+        "normalise": cfg.normalise,
+        "colour": cfg.use_colour,
+        "feature_transform": cfg.feature_transform,
+        "clusters": cfg.cluster_size,
+        "output_dim": cfg.output_dim,
+    }
 
 
 class PointNetVLADDescriber(PointDescriber):

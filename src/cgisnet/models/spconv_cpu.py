@@ -52,8 +52,9 @@ def ensure_spconv_cpu_backward() -> ModuleType:
     if not _PATCHED:
         version = getattr(spconv, "__version__", "?")
         if not hasattr(ops, "get_current_stream"):
-            raise ConfigError(f"spconv {version}: no ops.get_current_stream to patch; "
-                              f"{INSTALL_HINT}")  # fmt: skip
+            raise ConfigError(
+                f"spconv {version}: no ops.get_current_stream to patch; {INSTALL_HINT}"
+            )
         ops.get_current_stream = _stream_or_none(ops.get_current_stream)
         _PATCHED = True
     return spconv_torch

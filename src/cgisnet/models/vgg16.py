@@ -145,8 +145,10 @@ def hed_weights_path() -> Path:
         ) from None
     path = Path(str(dist.locate_file(HED_WEIGHTS_FILE)))
     if not path.is_file():
-        raise ConfigError(f"{HED_PACKAGE} {dist.version} has no {HED_WEIGHTS_FILE} ({path}): "
-                          f"reinstall it: {INSTALL_HINT}")  # fmt: skip
+        raise ConfigError(
+            f"{HED_PACKAGE} {dist.version} has no {HED_WEIGHTS_FILE} ({path}): "
+            f"reinstall it: {INSTALL_HINT}"
+        )
     return path
 
 
@@ -178,16 +180,26 @@ def load_hed_vgg16_weights(trunk: VGG16Trunk, path: str | Path | None = None) ->
                 kernel, bias = (_read(h5, path, _hed_dataset(b, i, v)) for v in (0, 1))
                 want = tuple(conv.weight.shape[2:]) + tuple(conv.weight.shape[1::-1])  # HWIO
                 if kernel.shape != want or bias.shape != tuple(conv.bias.shape):
-                    raise FormatError(path, _hed_dataset(b, i, 0), f"conv{b}_{i} of shape {want}",
-                                      f"{kernel.shape} / bias {bias.shape}")  # fmt: skip
+                    raise FormatError(
+                        path,
+                        _hed_dataset(b, i, 0),
+                        f"conv{b}_{i} of shape {want}",
+                        f"{kernel.shape} / bias {bias.shape}",
+                    )
                 conv.weight.copy_(torch.from_numpy(kernel.transpose(3, 2, 0, 1).copy()))
                 conv.bias.copy_(torch.from_numpy(bias))
     try:
         version = importlib.metadata.version(HED_PACKAGE)
     except importlib.metadata.PackageNotFoundError:
         version = None
-    return {"package": HED_PACKAGE, "version": version, "file": HED_WEIGHTS_FILE,
-            "sha256": file_sha256(path), "licence": HED_LICENCE, "note": HED_NOTE}  # fmt: skip
+    return {
+        "package": HED_PACKAGE,
+        "version": version,
+        "file": HED_WEIGHTS_FILE,
+        "sha256": file_sha256(path),
+        "licence": HED_LICENCE,
+        "note": HED_NOTE,
+    }
 
 
 def _read(h5, path: Path, name: str) -> np.ndarray:

@@ -128,6 +128,12 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--figure-pairs must be >= 0 and --thumb-px >= 8")
     if args.thumbnail_limit is not None and args.thumbnail_limit < 0:
         raise ConfigError(f"--thumbnail-limit must be >= 0, got {args.thumbnail_limit}")
-    write_report(args.results, args.out, args.data_root, args.figure_pairs,
-                 args.thumbnail_limit, args.thumb_px)  # fmt: skip
+    write_report(
+        args.results,
+        args.out,
+        args.data_root,
+        args.figure_pairs,
+        args.thumbnail_limit,
+        args.thumb_px,
+    )
     return 0

@@ -181,10 +181,13 @@ def machines_line(results_list: Sequence[dict]) -> str:
     seen: dict[str, list[str]] = {}
     for r in results_list:
         m = r.get("machine")
-        label = ("not recorded" if not isinstance(m, dict) else
-                 f"{m.get('cpu', '?')} ({m.get('cpu_vendor', '?')}), torch {m.get('torch', '?')} "
-                 f"{m.get('torch_cpu_capability', '?')} kernels, MKL_CBWR={m.get('mkl_cbwr')}, "
-                 f"{m.get('torch_threads', '?')} thread(s)")  # fmt: skip
+        label = (
+            "not recorded"
+            if not isinstance(m, dict)
+            else f"{m.get('cpu', '?')} ({m.get('cpu_vendor', '?')}), torch {m.get('torch', '?')} "
+            f"{m.get('torch_cpu_capability', '?')} kernels, MKL_CBWR={m.get('mkl_cbwr')}, "
+            f"{m.get('torch_threads', '?')} thread(s)"
+        )
         seen.setdefault(label, []).append(f"`{r['method']}`")
     if len(seen) == 1:
         return f"Evaluated on: {next(iter(seen))}."

@@ -108,9 +108,16 @@ def run(args: argparse.Namespace) -> int:
         describer = load_describer(args.method, args.device)
         spec = str(args.method)
         results = evaluate_split(
-            args.dataset, args.split, describer, args.out, cfg.protocol, cfg.batch_size,
-            name=args.name, config={"method_spec": spec},
-            checkpoint=spec if is_checkpoint_spec(spec) else None, progress=not args.no_progress,
-        )  # fmt: skip
+            args.dataset,
+            args.split,
+            describer,
+            args.out,
+            cfg.protocol,
+            cfg.batch_size,
+            name=args.name,
+            config={"method_spec": spec},
+            checkpoint=spec if is_checkpoint_spec(spec) else None,
+            progress=not args.no_progress,
+        )
     print(summary_line(results, args.out))
     return 0

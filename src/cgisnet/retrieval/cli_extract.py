@@ -47,10 +47,17 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--all-in-database needs --database DIR")
     describer = load_describer(args.method, args.device)
     done = extract_split(
-        args.dataset, args.split, describer, args.out, database=args.database,
-        all_in_database=args.all_in_database, factory=cfg.protocol.factory,
-        batch_size=cfg.batch_size, method_spec=str(args.method), progress=not args.no_progress,
-    )  # fmt: skip
+        args.dataset,
+        args.split,
+        describer,
+        args.out,
+        database=args.database,
+        all_in_database=args.all_in_database,
+        factory=cfg.protocol.factory,
+        batch_size=cfg.batch_size,
+        method_spec=str(args.method),
+        progress=not args.no_progress,
+    )
     line = (
         f"{describer.name}: {len(done.keys)} {args.split} keyframes, {describer.dim}-d, "
         f"{1000 * done.seconds_per_cloud:.2f} ms per cloud -> {args.out}"

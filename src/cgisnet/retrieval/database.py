@@ -264,9 +264,11 @@ class PlaceDatabase:
                 db.set_search_parameters(manifest["search_parameters"])
             except RuntimeError as exc:  # faiss: an unknown parameter or a malformed value
                 raise FormatError(
-                    manifest_path, "search_parameters", f"parameters of a {db.factory} index",
+                    manifest_path,
+                    "search_parameters",
+                    f"parameters of a {db.factory} index",
                     str(exc).rsplit(":", 1)[-1].strip()[:200],  # faiss: "Error in … at …: why"
-                ) from exc  # fmt: skip
+                ) from exc
         return db
 
 

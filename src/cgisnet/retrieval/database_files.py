@@ -75,8 +75,12 @@ def read_manifest(path: Path) -> dict:
     if manifest["metric"] not in METRIC_NAMES:
         raise FormatError(path, "metric", f"one of {list(METRIC_NAMES)}", repr(manifest["metric"]))
     if not isinstance(manifest.get("search_parameters", ""), str):
-        raise FormatError(path, "search_parameters", "a faiss parameter string such as "
-                          "'nprobe=16'", _shown(manifest["search_parameters"]))  # fmt: skip
+        raise FormatError(
+            path,
+            "search_parameters",
+            "a faiss parameter string such as 'nprobe=16'",
+            _shown(manifest["search_parameters"]),
+        )
     return manifest
 
 

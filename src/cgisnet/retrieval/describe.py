@@ -29,9 +29,11 @@ T = TypeVar("T")
 
 
 def _read_listed(
-    keyframes: Sequence[Keyframe], path_of: Callable[[Keyframe], Path],
-    read: Callable[[Path], T], what: str,
-) -> list[T]:  # fmt: skip
+    keyframes: Sequence[Keyframe],
+    path_of: Callable[[Keyframe], Path],
+    read: Callable[[Path], T],
+    what: str,
+) -> list[T]:
     """`read(path_of(kf))` for each keyframe; a missing file is a FormatError naming the
     keyframe and `what` it is (the manifest lists it), not a skip: leaving a keyframe out would
     change the database and the queries (re-run `cgisnet build`, which redoes such scans)."""
@@ -42,9 +44,11 @@ def _read_listed(
             out.append(read(path))
         except MissingInputError as exc:
             raise FormatError(
-                path, "file", f"the {what} of keyframe {kf.id} (listed in manifest.json)",
+                path,
+                "file",
+                f"the {what} of keyframe {kf.id} (listed in manifest.json)",
                 "missing",
-            ) from exc  # fmt: skip
+            ) from exc
     return out
 
 
@@ -79,8 +83,9 @@ def read_points_ply(path) -> Cloud:
 def read_point_clouds(manifest: Manifest, keyframes: Sequence[Keyframe], kind: str) -> list[Cloud]:
     """The `kind` clouds ("points4096" / "points8192") of `keyframes`. A keyframe without one is
     an error naming it (`Manifest.points_path` says why), as a missing file is."""
-    return _read_listed(keyframes, lambda kf: manifest.points_path(kf, kind), read_points_ply,
-                        f"{kind} cloud")  # fmt: skip
+    return _read_listed(
+        keyframes, lambda kf: manifest.points_path(kf, kind), read_points_ply, f"{kind} cloud"
+    )
 
 
 def read_inputs(

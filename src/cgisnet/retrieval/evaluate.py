@@ -190,9 +190,13 @@ def evaluate_split(
     to `out`; returns the results document."""
     split_data = EvaluationSplit.open(dataset, split)  # fails before describing if incomplete
     x, seconds = describe_keyframes(
-        describer, split_data.manifest, split_data.keyframes, batch_size, progress,
+        describer,
+        split_data.manifest,
+        split_data.keyframes,
+        batch_size,
+        progress,
         f"describe {split}",
-    )  # fmt: skip
+    )
     config = {"describer": describer.config(), **(config or {})}
     return split_data.evaluate(x, seconds, name or describer.name, out, cfg, config, checkpoint)
 
@@ -228,9 +232,15 @@ class EvaluationSplit:
             "build": {"config": doc.get("config"), "config_hash": doc.get("config_hash")},
         }
         results = evaluate_descriptors(
-            x, self.keyframes, self.truth, method=method,
+            x,
+            self.keyframes,
+            self.truth,
+            method=method,
             dataset={"root": self.manifest.root.resolve().as_posix(), "split": self.split},
-            cfg=cfg, descriptor_seconds=seconds, checkpoint=checkpoint, config=config,
-        )  # fmt: skip
+            cfg=cfg,
+            descriptor_seconds=seconds,
+            checkpoint=checkpoint,
+            config=config,
+        )
         write_results(out, results)
         return results

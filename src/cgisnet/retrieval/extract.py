@@ -65,13 +65,22 @@ def extract_split(
     per_cloud = seconds / len(x)
     keys = [kf.id for kf in keyframes]
     save_descriptors(
-        out, keys, x, method=describer.name, split=split, seconds_per_cloud=per_cloud,
+        out,
+        keys,
+        x,
+        method=describer.name,
+        split=split,
+        seconds_per_cloud=per_cloud,
         config={"describer": describer.config(), "method_spec": method_spec},
-    )  # fmt: skip
+    )
     log.info(
         "%s: %d %s keyframes described (%d-d), %.2f ms per cloud",
-        describer.name, len(x), split, describer.dim, 1000 * per_cloud,
-    )  # fmt: skip
+        describer.name,
+        len(x),
+        split,
+        describer.dim,
+        1000 * per_cloud,
+    )
     size = None
     if database is not None:
         from cgisnet.retrieval.database import PlaceDatabase

@@ -192,14 +192,23 @@ def _is_rank(v: Any) -> bool:
 # What the report reads of a query entry: (field, test of the value, what was expected).
 _QUERY_FIELDS = (
     ("id", lambda v: isinstance(v, str), "a keyframe id (string)"),
-    ("retrieved", lambda v: isinstance(v, list) and all(isinstance(i, str) for i in v),
-     "a list of keyframe ids"),
-    ("success", lambda v: isinstance(v, list) and all(isinstance(b, bool) for b in v),
-     "a list of booleans"),
-    ("descriptor_l2", lambda v: isinstance(v, list) and all(map(_is_number, v)),
-     "a list of numbers"),
+    (
+        "retrieved",
+        lambda v: isinstance(v, list) and all(isinstance(i, str) for i in v),
+        "a list of keyframe ids",
+    ),
+    (
+        "success",
+        lambda v: isinstance(v, list) and all(isinstance(b, bool) for b in v),
+        "a list of booleans",
+    ),
+    (
+        "descriptor_l2",
+        lambda v: isinstance(v, list) and all(map(_is_number, v)),
+        "a list of numbers",
+    ),
     ("answerable", lambda v: isinstance(v, bool), "a boolean"),
-)  # fmt: skip
+)
 
 
 def _validate_query(q: Any, where: str, known: dict, path: str | Path) -> None:
@@ -217,15 +226,21 @@ def _validate_query(q: Any, where: str, known: dict, path: str | Path) -> None:
         if not isinstance(centroid_m, list) or not all(
             c is None or _is_number(c) for c in centroid_m
         ):
-            raise FormatError(path, f"{where}.centroid_m", "a list of numbers or nulls",
-                              _shown(centroid_m))  # fmt: skip
+            raise FormatError(
+                path, f"{where}.centroid_m", "a list of numbers or nulls", _shown(centroid_m)
+            )
         if len(centroid_m) != len(q["retrieved"]):
-            raise FormatError(path, f"{where}.centroid_m", "one per retrieved",
-                              f"{len(centroid_m)} for {len(q['retrieved'])}")  # fmt: skip
+            raise FormatError(
+                path,
+                f"{where}.centroid_m",
+                "one per retrieved",
+                f"{len(centroid_m)} for {len(q['retrieved'])}",
+            )
     rank = q.get("first_correct_rank")
     if rank is not None and not _is_rank(rank):
-        raise FormatError(path, f"{where}.first_correct_rank", "an integer >= 1 or null",
-                          _shown(rank))  # fmt: skip
+        raise FormatError(
+            path, f"{where}.first_correct_rank", "an integer >= 1 or null", _shown(rank)
+        )
     if known and any(i not in known for i in [q["id"], *q["retrieved"]]):
         raise FormatError(path, where, "ids listed under keyframes")
 

@@ -55,10 +55,25 @@ class ScanInfo:
 
 
 _KNOWN = {
-    "axisAlignment", "colorHeight", "colorToDepthExtrinsics", "colorWidth", "depthHeight",
-    "depthWidth", "fx_color", "fx_depth", "fy_color", "fy_depth", "mx_color", "mx_depth",
-    "my_color", "my_depth", "numColorFrames", "numDepthFrames", "numIMUMeasurements", "sceneType",
-}  # fmt: skip
+    "axisAlignment",
+    "colorHeight",
+    "colorToDepthExtrinsics",
+    "colorWidth",
+    "depthHeight",
+    "depthWidth",
+    "fx_color",
+    "fx_depth",
+    "fy_color",
+    "fy_depth",
+    "mx_color",
+    "mx_depth",
+    "my_color",
+    "my_depth",
+    "numColorFrames",
+    "numDepthFrames",
+    "numIMUMeasurements",
+    "sceneType",
+}
 
 
 def _parse_lines(path: Path) -> dict[str, str]:

@@ -39,10 +39,24 @@ log = logging.getLogger(__name__)
 TSV_FILE_NAME = "scannetv2-labels.combined.tsv"
 # The header of ScanNet's scannetv2-labels.combined.tsv, in its column order.
 TSV_COLUMNS: tuple[str, ...] = (
-    "id", "raw_category", "category", "count", "nyu40id", "eigen13id", "nyuClass", "nyu40class",
-    "eigen13class", "ModelNet40", "ModelNet10", "ShapeNetCore55", "synsetoffset", "wnsynsetid",
-    "wnsynsetkey", "mpcat40", "mpcat40index",
-)  # fmt: skip
+    "id",
+    "raw_category",
+    "category",
+    "count",
+    "nyu40id",
+    "eigen13id",
+    "nyuClass",
+    "nyu40class",
+    "eigen13class",
+    "ModelNet40",
+    "ModelNet10",
+    "ShapeNetCore55",
+    "synsetoffset",
+    "wnsynsetid",
+    "wnsynsetkey",
+    "mpcat40",
+    "mpcat40index",
+)
 
 __all__ = [
     "BENCHMARK_CLASS_NAMES",

@@ -156,8 +156,12 @@ def _ply_labels(files: ScanFiles, xyz: np.ndarray) -> tuple[np.ndarray, LabelAud
         raise FormatError(files.labels_ply, "vertex", "at least one labelled vertex", "0")
     bad = ~np.isfinite(label_xyz).all(axis=1)
     if bad.any():  # its labels are carried by position: a NaN position carries nothing
-        raise FormatError(files.labels_ply, "vertex x/y/z", "finite positions",
-                          f"{int(bad.sum())} of {len(label_xyz)} vertices non-finite")  # fmt: skip
+        raise FormatError(
+            files.labels_ply,
+            "vertex x/y/z",
+            "finite positions",
+            f"{int(bad.sum())} of {len(label_xyz)} vertices non-finite",
+        )
     if label_xyz.shape == xyz.shape and np.allclose(label_xyz, xyz, atol=1e-6, equal_nan=True):
         ids = label_ids
     else:

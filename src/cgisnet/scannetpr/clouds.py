@@ -179,15 +179,19 @@ def _output_folders(
     """{kind: (partial folder, or None when the build keeps none of that kind; final folder)} of
     the files the per-scan step writes, in the order they are moved into place (clouds last)."""
     return {
-        "images": (layout.partial_images_dir(scan_id) if cfg.keyframe_images else None,
-                   layout.images_dir(scan_id)),
+        "images": (
+            layout.partial_images_dir(scan_id) if cfg.keyframe_images else None,
+            layout.images_dir(scan_id),
+        ),
         **{
-            kind: (layout.partial_points_dir(kind, scan_id) if getattr(cfg, kind) else None,
-                   layout.points_dir(kind, scan_id))
+            kind: (
+                layout.partial_points_dir(kind, scan_id) if getattr(cfg, kind) else None,
+                layout.points_dir(kind, scan_id),
+            )
             for kind in POINT_KINDS
         },
         "clouds": (layout.partial_clouds_dir(scan_id), layout.clouds_dir(scan_id)),
-    }  # fmt: skip
+    }
 
 
 def _empty_folder(folder: Path | None) -> None:

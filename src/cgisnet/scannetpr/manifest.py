@@ -103,8 +103,15 @@ def _segmentation_documents(splits: dict[str, list[str]], records: dict[str, dic
         for s in splits.get(split, []):
             entries = [*records[s].get("keyframes", []), *records[s].get("frames", [])]
             for e in sorted(entries, key=lambda e: int(e["frame"])):
-                clouds.append({"id": keyframe_id(s, e["frame"]), "scan": s, "frame": e["frame"],
-                               "cloud": e["cloud"], "num_points": e["num_points"]})  # fmt: skip
+                clouds.append(
+                    {
+                        "id": keyframe_id(s, e["frame"]),
+                        "scan": s,
+                        "frame": e["frame"],
+                        "cloud": e["cloud"],
+                        "num_points": e["num_points"],
+                    }
+                )
         if clouds:
             docs[split] = {"format": SEGMENTATION_FORMAT, "split": split, "clouds": clouds}
     return docs

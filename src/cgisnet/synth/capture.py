@@ -91,9 +91,15 @@ class _Renderer:
         rgb = render_color(self.table, self.light, pose_room, hits_c)
         color = color_image(rgb, rng, cfg.color_noise_std, exposure)
         depth = depth_image_mm(
-            hits_d.z_m, hits_d.part, self.table["kind"], rng, cfg.depth_noise_per_m2,
-            cfg.depth_min_m, cfg.depth_max_m, cfg.depth_hole_fraction,
-        )  # fmt: skip
+            hits_d.z_m,
+            hits_d.part,
+            self.table["kind"],
+            rng,
+            cfg.depth_noise_per_m2,
+            cfg.depth_min_m,
+            cfg.depth_max_m,
+            cfg.depth_hole_fraction,
+        )
         return color, depth
 
 
@@ -211,10 +217,19 @@ def generate_scan(cfg: SynthConfig, job: ScanJob, root: Path) -> dict:
             lo.faces,
         )
     info = ScanInfo(
-        render.color_cam.width, render.color_cam.height, render.depth_cam.width, render.depth_cam.height,
-        render.color_cam, render.depth_cam, np.eye(4), np.linalg.inv(to_scan), num, num, 0,
+        render.color_cam.width,
+        render.color_cam.height,
+        render.depth_cam.width,
+        render.depth_cam.height,
+        render.color_cam,
+        render.depth_cam,
+        np.eye(4),
+        np.linalg.inv(to_scan),
+        num,
+        num,
+        0,
         ROOM_TYPES[job.room_type].scene_type,
-    )  # fmt: skip
+    )
     write_info(scan_dir / f"{job.scan_id}.txt", info)
     labelled = [c for c, a in zip(categories, annotated, strict=True) if a and job.split != "test"]
     stats = {

@@ -159,8 +159,13 @@ def cast_bruteforce(
         yaw = table["yaw"][boxes]
         c, s = np.cos(yaw).astype(np.float32), np.sin(yaw).astype(np.float32)
         dl = np.stack(
-            [c * d[:, None, 0] + s * d[:, None, 1], -s * d[:, None, 0] + c * d[:, None, 1],
-             np.broadcast_to(d[:, None, 2], (len(d), len(boxes)))], -1)  # fmt: skip
+            [
+                c * d[:, None, 0] + s * d[:, None, 1],
+                -s * d[:, None, 0] + c * d[:, None, 1],
+                np.broadcast_to(d[:, None, 2], (len(d), len(boxes))),
+            ],
+            -1,
+        )
         half = table["half"][boxes].astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore"):
             t1 = (-half - ol.astype(np.float32)) / dl

@@ -191,9 +191,16 @@ def generate_world(cfg: SynthConfig, out_dir: str | Path, overwrite: bool = Fals
     log.info(
         "synth: %d scenes, %d scans (train %d, val %d, test %d; %d already done), %d frames "
         "(%d exported), %.2fM mesh vertices, %.1f s -> %s",
-        len(plans), len(stats), per_split["train"], per_split["val"], per_split["test"],
-        sum(r[1] for r in results), sum(s["frames"] for s in stats),
-        sum(s["exported_frames"] for s in stats), sum(s["mesh_vertices"] for s in stats) / 1e6,
-        elapsed, root,
-    )  # fmt: skip
+        len(plans),
+        len(stats),
+        per_split["train"],
+        per_split["val"],
+        per_split["test"],
+        sum(r[1] for r in results),
+        sum(s["frames"] for s in stats),
+        sum(s["exported_frames"] for s in stats),
+        sum(s["mesh_vertices"] for s in stats) / 1e6,
+        elapsed,
+        root,
+    )
     return world

@@ -32,10 +32,18 @@ from cgisnet.io.manifest import Manifest
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", type=Path, required=True, help="a `cgisnet build` folder")
     parser.add_argument("--out", type=Path, required=True, help="vocabulary file to write (.npz)")
-    parser.add_argument("--split", default="train", help="split whose images it learns from "
-                        "(default train: the test database is never looked at)")  # fmt: skip
-    parser.add_argument("--max-images", type=int, metavar="N",
-                        help="images drawn from the split (same as --set max_images=N; 0 = all)")  # fmt: skip
+    parser.add_argument(
+        "--split",
+        default="train",
+        help="split whose images it learns from "
+        "(default train: the test database is never looked at)",
+    )
+    parser.add_argument(
+        "--max-images",
+        type=int,
+        metavar="N",
+        help="images drawn from the split (same as --set max_images=N; 0 = all)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_config_arguments(parser, PRESETS, "default")
@@ -62,7 +70,9 @@ def train_vocabulary(
         old = read_vocabulary(out)
         p = old.provenance
         if old.config == cfg and (p.get("dataset_id"), p.get("split")) == (
-            manifest.dataset_id, split):  # fmt: skip
+            manifest.dataset_id,
+            split,
+        ):
             return old, False
     if (out.exists() or out.is_symlink()) and not (overwrite or reuse):
         raise OutputExistsError(f"{out}: exists (give --overwrite to replace it)")
@@ -94,8 +104,11 @@ def train_vocabulary(
 def summary_line(vocabulary: Vocabulary, split: str, out: Path) -> str:
     """One line: images, descriptors, words, seconds, where it went."""
     p = vocabulary.provenance
-    without = f" ({p['images_without_keypoints']} without keypoints)" if p[
-        "images_without_keypoints"] else ""  # fmt: skip
+    without = (
+        f" ({p['images_without_keypoints']} without keypoints)"
+        if p["images_without_keypoints"]
+        else ""
+    )
     return (
         f"SIFT + BoW: {p['images']} {split} images{without}, {p['descriptors']:,} "
         f"descriptors ({p['descriptors_kmeans']:,} to k-means), "

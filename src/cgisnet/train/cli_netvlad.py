@@ -32,8 +32,9 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(args, NetVLADTrainConfig, PRESETS)
     check_device(args.device)
-    summary = train_image_netvlad(args.dataset, args.out, cfg, args.device, not args.no_resume,
-                                  not args.quiet)  # fmt: skip
+    summary = train_image_netvlad(
+        args.dataset, args.out, cfg, args.device, not args.no_resume, not args.quiet
+    )
     print(summary_line(summary))
     return 0
 

@@ -31,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(args, PlaceConfig, PRESETS)
     check_device(args.device)
-    train_place(args.dataset, args.out, cfg, args.stage1, args.device, not args.no_resume,
-                not args.quiet)  # fmt: skip
+    train_place(
+        args.dataset, args.out, cfg, args.stage1, args.device, not args.no_resume, not args.quiet
+    )
     return 0

@@ -32,8 +32,9 @@ METHODS: dict[str, PointMethod] = {
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--method", required=True, choices=sorted(METHODS),
-                        help="which point baseline to train")  # fmt: skip
+    parser.add_argument(
+        "--method", required=True, choices=sorted(METHODS), help="which point baseline to train"
+    )
     parser.add_argument("--dataset", required=True, help="build folder (holds manifest.json)")
     parser.add_argument("--out", required=True, help="run folder (checkpoints, metrics, plots)")
     parser.add_argument(
@@ -52,8 +53,10 @@ def resolve(args: argparse.Namespace):
     if args.preset is None:
         args.preset = method.default_preset
     if args.preset not in method.presets:
-        raise ConfigError(f"--preset {args.preset!r}: {args.method} has the presets "
-                          f"{', '.join(sorted(method.presets))}")  # fmt: skip
+        raise ConfigError(
+            f"--preset {args.preset!r}: {args.method} has the presets "
+            f"{', '.join(sorted(method.presets))}"
+        )
     return method, config_from_args(args, method.config_cls, method.presets)
 
 
@@ -63,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
     method, cfg = resolve(args)
     check_device(args.device)
     # The loop logs the one-line summary ("… done: best val_recall_at_1 … -> RUN").
-    train_point_baseline(method, args.dataset, args.out, cfg, args.device, not args.no_resume,
-                         not args.quiet)  # fmt: skip
+    train_point_baseline(
+        method, args.dataset, args.out, cfg, args.device, not args.no_resume, not args.quiet
+    )
     return 0

@@ -27,8 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """--device, --no-resume, --quiet (both training commands)."""
     parser.add_argument("--device", default="auto", help="auto, cpu or cuda[:i] (default auto)")
-    parser.add_argument("--no-resume", action="store_true",
-                        help="start over even if RUN/last.pt exists")  # fmt: skip
+    parser.add_argument(
+        "--no-resume", action="store_true", help="start over even if RUN/last.pt exists"
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 

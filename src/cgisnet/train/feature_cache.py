@@ -149,9 +149,17 @@ def _chunk_done(folder: Path, chunk: int, keys: list[str]) -> bool:
 
 
 def _compute_chunks(
-    folder, net, inputs: PlaceInputs, chunks, todo, levels, dtype, batch_clouds, num_workers,
+    folder,
+    net,
+    inputs: PlaceInputs,
+    chunks,
+    todo,
+    levels,
+    dtype,
+    batch_clouds,
+    num_workers,
     progress,
-):  # fmt: skip
+):
     device = next(net.head.parameters()).device
     loader = DataLoader(
         inputs,

@@ -52,12 +52,19 @@ MAP_CACHE_DTYPES = ("float16", "float32")
 TRAIN_SPLIT = "train"
 
 
-def map_cache_fingerprint(net: ImageNetVLADNet, dtype: str, dataset_id: str,
-                          keys: Sequence[str]) -> str:  # fmt: skip
+def map_cache_fingerprint(
+    net: ImageNetVLADNet, dtype: str, dataset_id: str, keys: Sequence[str]
+) -> str:
     """20 hex digits identifying what the cache holds (see the module docstring)."""
     h = hashlib.sha256()
-    meta = {"format": MAP_CACHE_FORMAT, "image_size": net.cfg.image_size, "split": net.split,
-            "dtype": dtype, "dataset": dataset_id, "keys": stable_hash(list(keys))}  # fmt: skip
+    meta = {
+        "format": MAP_CACHE_FORMAT,
+        "image_size": net.cfg.image_size,
+        "split": net.split,
+        "dtype": dtype,
+        "dataset": dataset_id,
+        "keys": stable_hash(list(keys)),
+    }
     h.update(json.dumps(meta, sort_keys=True).encode())
     h.update(weights_digest(net.frozen_state()).encode())
     return h.hexdigest()[:20]
@@ -91,8 +98,12 @@ class MapCache:
                 for c in range(int(index["chunks"]))
             ]
         except (KeyError, TypeError, ValueError, OSError) as exc:
-            raise FormatError(index_path, "index", "a complete map-cache index and its chunks",
-                              f"{type(exc).__name__}: {exc}"[:200]) from exc  # fmt: skip
+            raise FormatError(
+                index_path,
+                "index",
+                "a complete map-cache index and its chunks",
+                f"{type(exc).__name__}: {exc}"[:200],
+            ) from exc
         self.row = {k: i for i, k in enumerate(self.keys)}
 
     def __len__(self) -> int:
@@ -129,14 +140,19 @@ def build_map_cache(
     fingerprint = map_cache_fingerprint(net, dtype, manifest.dataset_id, keys)
     folder = Path(root) / fingerprint
     folder.mkdir(parents=True, exist_ok=True)
-    chunks = [list(keyframes[s : s + chunk_keyframes])
-              for s in range(0, len(keyframes), chunk_keyframes)]  # fmt: skip
+    chunks = [
+        list(keyframes[s : s + chunk_keyframes]) for s in range(0, len(keyframes), chunk_keyframes)
+    ]
     todo = [c for c, part in enumerate(chunks) if not _chunk_done(folder, c, part)]
     device = next(net.head.parameters()).device
     was_training = net.training
     net.eval()
-    bar = tqdm(total=sum(len(chunks[c]) for c in todo), desc="conv5 cache", unit="image",
-               disable=not progress)  # fmt: skip
+    bar = tqdm(
+        total=sum(len(chunks[c]) for c in todo),
+        desc="conv5 cache",
+        unit="image",
+        disable=not progress,
+    )
     try:
         for c in todo:
             out = []
@@ -148,18 +164,28 @@ def build_map_cache(
                 bar.update(len(part))
             maps = np.concatenate(out)
             if dtype == "float16" and np.abs(maps).max() > np.finfo(np.float16).max:
-                raise InputError(f"map cache: values beyond float16's range in chunk {c}; "
-                                 "use cache.dtype=float32")  # fmt: skip
+                raise InputError(
+                    f"map cache: values beyond float16's range in chunk {c}; "
+                    "use cache.dtype=float32"
+                )
             atomic_save_npy(folder / f"chunk_{c:05d}.npy", maps.astype(dtype))
             write_json(folder / f"chunk_{c:05d}.json", {"keys": [kf.id for kf in chunks[c]]})
     finally:
         bar.close()
         net.train(was_training)
     shape = list(np.load(folder / "chunk_00000.npy", mmap_mode="r", allow_pickle=False).shape[1:])
-    write_json(folder / "index.json", {
-        "format": MAP_CACHE_FORMAT, "fingerprint": fingerprint, "dtype": dtype, "shape": shape,
-        "chunk_keyframes": chunk_keyframes, "chunks": len(chunks), "keys": keys,
-    })  # fmt: skip
+    write_json(
+        folder / "index.json",
+        {
+            "format": MAP_CACHE_FORMAT,
+            "fingerprint": fingerprint,
+            "dtype": dtype,
+            "shape": shape,
+            "chunk_keyframes": chunk_keyframes,
+            "chunks": len(chunks),
+            "keys": keys,
+        },
+    )
     return MapCache(folder)
 
 
@@ -206,8 +232,9 @@ def open_image_data(dataset_dir: str | Path, cfg) -> ImageData:
             log.warning("val split %r has no database or no queries: no validation", cfg.val_split)
             val, truth = [], None
     else:
-        log.warning("no %r split in %s: no validation, best.pt = last epoch", cfg.val_split,
-                    manifest.root)  # fmt: skip
+        log.warning(
+            "no %r split in %s: no validation, best.pt = last epoch", cfg.val_split, manifest.root
+        )
     train = [by_id[k] for k in sampler.keys]
     without = [kf for kf in (*train, *val) if kf.image is None]
     if without:

@@ -48,16 +48,22 @@ VAL_PROTOCOL = ProtocolConfig(ks=(1, 2, 3), store_k=3)
 """Validation: the evaluation of `cgisnet evaluate`, reporting the paper's Recall@1/2/3."""
 
 
-def train_image_netvlad(dataset_dir: str | Path, out_dir: str | Path, cfg: NetVLADTrainConfig,
-                        device: str = "auto", resume: bool = True,
-                        progress: bool = True) -> dict[str, Any]:  # fmt: skip
+def train_image_netvlad(
+    dataset_dir: str | Path,
+    out_dir: str | Path,
+    cfg: NetVLADTrainConfig,
+    device: str = "auto",
+    resume: bool = True,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Train into `out_dir`; returns (and writes to `summary.json`) the run's summary."""
     task = ImageNetVLADTask(Path(dataset_dir), Path(out_dir), cfg, progress)
     return run_training(task, cfg, cfg.loop, out_dir, device, resume, progress)
 
 
-def netvlad_triplet_loss(anchor: torch.Tensor, positives: torch.Tensor, negatives: torch.Tensor,
-                         margin: float) -> torch.Tensor:  # fmt: skip
+def netvlad_triplet_loss(
+    anchor: torch.Tensor, positives: torch.Tensor, negatives: torch.Tensor, margin: float
+) -> torch.Tensor:
     """[NV]'s loss per tuple, (T,): `TripletMarginLoss(margin, p=2)` of (anchor, best positive,
     n_j) averaged over the negatives j; the best positive is the one closest to the anchor in
     descriptor space ([NV] picks it in its feature cache). Shapes (T, D), (T, P, D), (T, M, D)."""
@@ -66,9 +72,13 @@ def netvlad_triplet_loss(anchor: torch.Tensor, positives: torch.Tensor, negative
     positive = positives[torch.arange(len(anchor), device=anchor.device), best]
     t, m, d = negatives.shape
     losses = F.triplet_margin_loss(
-        anchor[:, None].expand(t, m, d).reshape(-1, d), positive[:, None].expand(t, m, d).reshape(
-            -1, d), negatives.reshape(-1, d), margin=margin, p=2, reduction="none",
-    )  # fmt: skip
+        anchor[:, None].expand(t, m, d).reshape(-1, d),
+        positive[:, None].expand(t, m, d).reshape(-1, d),
+        negatives.reshape(-1, d),
+        margin=margin,
+        p=2,
+        reduction="none",
+    )
     return losses.reshape(t, m).mean(dim=1)
 
 
@@ -84,8 +94,7 @@ def tuple_loss(desc: torch.Tensor, rows: torch.Tensor, cfg: NetVLADTrainConfig) 
     anchor, pos, neg = x[:, 0], x[:, 1 : 1 + p], x[:, 1 + p : 1 + p + n]
     if cfg.loss.kind == "triplet":
         return netvlad_triplet_loss(anchor, pos, neg, cfg.loss.margin)
-    return lazy_quadruplet_loss(anchor, pos, neg, x[:, -1], cfg.loss.margin,
-                                cfg.loss.second_margin)  # fmt: skip
+    return lazy_quadruplet_loss(anchor, pos, neg, x[:, -1], cfg.loss.margin, cfg.loss.second_margin)
 
 
 class ImageNetVLADTask:
@@ -110,22 +119,37 @@ class ImageNetVLADTask:
         self.data = open_image_data(self.dataset, cfg)
         self.net = ImageNetVLADNet(cfg.model, seed=cfg.loop.seed).to(device)
         self.frozen_sha = weights_digest(self.net.frozen_state())
-        self.optimizer = torch.optim.Adam(self.net.trainable_parameters(), lr=cfg.optimiser.lr,
-                                          weight_decay=cfg.optimiser.weight_decay)  # fmt: skip
+        self.optimizer = torch.optim.Adam(
+            self.net.trainable_parameters(),
+            lr=cfg.optimiser.lr,
+            weight_decay=cfg.optimiser.weight_decay,
+        )
         self.scheduler = torch.optim.lr_scheduler.ExponentialLR(
             self.optimizer, gamma=cfg.optimiser.lr_decay
         )
         start = time.perf_counter()
         root = Path(cfg.cache.dir) if cfg.cache.dir else self.out / "map_cache"
-        keyframes = list({kf.id: kf for kf in (*self.data.train_keyframes,
-                                               *self.data.val_keyframes)}.values())  # fmt: skip
-        self.cache = build_map_cache(root, self.net, self.data.manifest, keyframes,
-                                     cfg.cache.dtype, cfg.cache.chunk_keyframes, cfg.batch_images,
-                                     self.progress)  # fmt: skip
+        keyframes = list(
+            {kf.id: kf for kf in (*self.data.train_keyframes, *self.data.val_keyframes)}.values()
+        )
+        self.cache = build_map_cache(
+            root,
+            self.net,
+            self.data.manifest,
+            keyframes,
+            cfg.cache.dtype,
+            cfg.cache.chunk_keyframes,
+            cfg.batch_images,
+            self.progress,
+        )
         self.cache_s = time.perf_counter() - start
-        log.info("map cache %s: %d keyframes, %.3f MiB each (%s)", self.cache.folder,
-                 len(self.cache), self.cache.disk_bytes() / len(self.cache) / 2**20,
-                 cfg.cache.dtype)  # fmt: skip
+        log.info(
+            "map cache %s: %d keyframes, %.3f MiB each (%s)",
+            self.cache.folder,
+            len(self.cache),
+            self.cache.disk_bytes() / len(self.cache) / 2**20,
+            cfg.cache.dtype,
+        )
         if resumed is not None:  # the checkpoint holds the initialised (and trained) head
             self.cluster_info = (resumed.get("training") or {}).get("cluster_init")
         elif cfg.cluster_init.enabled:
@@ -152,13 +176,19 @@ class ImageNetVLADTask:
         x = np.ascontiguousarray(np.concatenate(rows), dtype=np.float32)
         k = self.cfg.model.num_clusters
         if len(x) < k:
-            raise InputError(f"cluster init: {len(x)} local descriptors for {k} clusters "
-                             "(more training images or cluster_init.per_image)")  # fmt: skip
+            raise InputError(
+                f"cluster init: {len(x)} local descriptors for {k} clusters "
+                "(more training images or cluster_init.per_image)"
+            )
         kmeans = faiss.Kmeans(x.shape[1], k, niter=init.iterations, seed=seed, verbose=False)
         kmeans.train(x)
         alpha = net.head.vlad.init_from_clusters(kmeans.centroids, x)
-        log.info("NetVLAD clusters: k-means of %d descriptors of %d images (alpha %.3g)", len(x),
-                 len(chosen), alpha)  # fmt: skip
+        log.info(
+            "NetVLAD clusters: k-means of %d descriptors of %d images (alpha %.3g)",
+            len(x),
+            len(chosen),
+            alpha,
+        )
         return {"images": len(chosen), "descriptors": len(x), "alpha": alpha}
 
     def can_validate(self) -> bool:
@@ -193,8 +223,9 @@ class ImageNetVLADTask:
         steps = self.epoch_steps(epoch)
         self.net.train()
         total, active, count = 0.0, 0, 0
-        bar = tqdm(steps, desc=f"epoch {epoch}", unit="step", disable=not self.progress,
-                   leave=False)  # fmt: skip
+        bar = tqdm(
+            steps, desc=f"epoch {epoch}", unit="step", disable=not self.progress, leave=False
+        )
         for group in bar:
             per_tuple = self.step_losses(group)
             loss = per_tuple.mean()
@@ -206,8 +237,12 @@ class ImageNetVLADTask:
             count += len(group)
             bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
         n = max(count, 1)
-        return {"loss": total / n, "active_fraction": active / n, "tuples": count,
-                "steps": len(steps)}  # fmt: skip
+        return {
+            "loss": total / n,
+            "active_fraction": active / n,
+            "tuples": count,
+            "steps": len(steps),
+        }
 
     def validate(self, epoch: int) -> dict[str, Any]:
         """Recall@1/2/3 on the val split, from the cached val maps."""
@@ -215,13 +250,17 @@ class ImageNetVLADTask:
             return {}
         start = time.perf_counter()
         describer = CachedNetVLAD(self.net, self.cache, self.name)
-        x, _ = describe_keyframes(describer, self.data.manifest, self.data.val_keyframes,
-                                  4 * self.cfg.batch_images, False)  # fmt: skip
+        x, _ = describe_keyframes(
+            describer, self.data.manifest, self.data.val_keyframes, 4 * self.cfg.batch_images, False
+        )
         results = evaluate_descriptors(
-            x, self.data.val_keyframes, self.data.val_truth, method=self.name,
+            x,
+            self.data.val_keyframes,
+            self.data.val_truth,
+            method=self.name,
             dataset={"root": self.data.manifest.root.as_posix(), "split": self.cfg.val_split},
             cfg=VAL_PROTOCOL,
-        )  # fmt: skip
+        )
         out = {f"val_recall_at_{k}": float(v) for k, v in results["recall_at_k"].items()}
         out["val_s"] = time.perf_counter() - start
         return out

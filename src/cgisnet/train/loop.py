@@ -83,8 +83,13 @@ class LoopConfig:
             raise ValueError("need num_workers >= 0 and num_threads >= 1 (or None)")
 
 
-RESUMABLE = ("loop.epochs", "loop.val_every", "loop.checkpoint_every", "loop.num_workers",
-             "loop.num_threads")  # fmt: skip
+RESUMABLE = (
+    "loop.epochs",
+    "loop.val_every",
+    "loop.checkpoint_every",
+    "loop.num_workers",
+    "loop.num_threads",
+)
 """Config fields a resumed run may change (they do not change what an epoch computes)."""
 
 
@@ -160,8 +165,9 @@ def run_training(
     """Train `task` into `run_dir` (resuming from its `last.pt` when `resume`); returns the summary
     (also written to `summary.json`). `config` is the task's resolved config (recorded)."""
     with torch_threads(loop.num_threads):
-        return _run(task, config_to_dict(config), loop, RunLayout(Path(run_dir)), device, resume,
-                    progress)  # fmt: skip
+        return _run(
+            task, config_to_dict(config), loop, RunLayout(Path(run_dir)), device, resume, progress
+        )
 
 
 def _run(task, config: dict, loop: LoopConfig, layout: RunLayout, device, resume, progress):
@@ -188,8 +194,12 @@ def _run(task, config: dict, loop: LoopConfig, layout: RunLayout, device, resume
         write_json(layout.config, {"config": config, **info})
     first = start + 1 if state is not None else (0 if task.validate_untrained else 1)
     epoch_s: list[float] = []
-    bar = tqdm(range(first, loop.epochs + 1), desc=task.name, unit="epoch",
-               disable=not (progress and dist.is_main))  # fmt: skip
+    bar = tqdm(
+        range(first, loop.epochs + 1),
+        desc=task.name,
+        unit="epoch",
+        disable=not (progress and dist.is_main),
+    )
     for epoch in bar:
         seed_epoch(loop.seed, epoch)  # before anything of the epoch draws (see the docstring)
         record: dict[str, Any] = {"epoch": epoch, "lr": task.optimizer.param_groups[0]["lr"]}
@@ -211,8 +221,9 @@ def _run(task, config: dict, loop: LoopConfig, layout: RunLayout, device, resume
             _save(layout, task, config, info, epoch, record, best, best_epoch, improved, loop)
             log.info("%s epoch %d: %s", task.name, epoch, _line(record, task.best_metric, best))
         barrier(dist)
-    return _summarise(task, layout, metrics.read() if dist.is_main else [], best_epoch, epoch_s,
-                      dist)  # fmt: skip
+    return _summarise(
+        task, layout, metrics.read() if dist.is_main else [], best_epoch, epoch_s, dist
+    )
 
 
 def _resume_state(path: Path, dev, config: dict, resumable: Iterable[str]) -> dict[str, Any]:
@@ -237,16 +248,35 @@ def _check_loop_fields(state: dict[str, Any], path: Path) -> None:
     """The fields `_save` writes, with their types (a FormatError naming the first wrong one)."""
     for field in ("config", "optimizer", "scheduler", "rng", "best"):
         _check(path, field, state.get(field, _MISSING), lambda v: isinstance(v, dict), "an object")
-    _check(path, "epoch", state.get("epoch", _MISSING), lambda v: _is_int(v) and v >= 0,
-           "an epoch number >= 0")  # fmt: skip
+    _check(
+        path,
+        "epoch",
+        state.get("epoch", _MISSING),
+        lambda v: _is_int(v) and v >= 0,
+        "an epoch number >= 0",
+    )
     best = state["best"]
-    _check(path, "best.epoch", best.get("epoch", _MISSING), lambda v: v is None or _is_int(v),
-           "an epoch number or null")  # fmt: skip
-    _check(path, "best.value", best.get("value", _MISSING),
-           lambda v: v is None or (isinstance(v, int | float) and not isinstance(v, bool)),
-           "a number or null")  # fmt: skip
-    _check(path, "rng.torch", state["rng"].get("torch", _MISSING),
-           lambda v: isinstance(v, torch.Tensor), "torch's RNG state (a tensor)")  # fmt: skip
+    _check(
+        path,
+        "best.epoch",
+        best.get("epoch", _MISSING),
+        lambda v: v is None or _is_int(v),
+        "an epoch number or null",
+    )
+    _check(
+        path,
+        "best.value",
+        best.get("value", _MISSING),
+        lambda v: v is None or (isinstance(v, int | float) and not isinstance(v, bool)),
+        "a number or null",
+    )
+    _check(
+        path,
+        "rng.torch",
+        state["rng"].get("torch", _MISSING),
+        lambda v: isinstance(v, torch.Tensor),
+        "torch's RNG state (a tensor)",
+    )
 
 
 def _check(path: Path, field: str, value: Any, ok, expected: str) -> None:
@@ -263,14 +293,23 @@ def _restore(task: Task, state: dict[str, Any], path: Path) -> None:
     """The weights, optimiser, scheduler and RNG states of `state` into the task and process;
     what does not fit the run (another network, optimiser …) is a FormatError naming the file."""
     parts = (
-        ("network weights", "weights that fit this run's network",
-         lambda: task.load_checkpoint_fields(state)),
-        ("optimizer", "the state of this run's optimiser",
-         lambda: _load_optimizer(task.optimizer, state["optimizer"])),
-        ("scheduler", "the state of this run's LR scheduler",
-         lambda: task.scheduler.load_state_dict(state["scheduler"])),
+        (
+            "network weights",
+            "weights that fit this run's network",
+            lambda: task.load_checkpoint_fields(state),
+        ),
+        (
+            "optimizer",
+            "the state of this run's optimiser",
+            lambda: _load_optimizer(task.optimizer, state["optimizer"]),
+        ),
+        (
+            "scheduler",
+            "the state of this run's LR scheduler",
+            lambda: task.scheduler.load_state_dict(state["scheduler"]),
+        ),
         ("rng", "the RNG states rng_state() captures", lambda: set_rng_state(state["rng"])),
-    )  # fmt: skip
+    )
     for field, expected, load in parts:
         try:
             load()
@@ -289,8 +328,10 @@ def _load_optimizer(optimizer: torch.optim.Optimizer, state: dict[str, Any]) -> 
         for param in group["params"]:
             for name, buf in optimizer.state.get(param, {}).items():
                 if isinstance(buf, torch.Tensor) and buf.dim() > 0 and buf.shape != param.shape:
-                    raise ValueError(f"{name} of shape {list(buf.shape)} for a parameter of "
-                                     f"shape {list(param.shape)}")  # fmt: skip
+                    raise ValueError(
+                        f"{name} of shape {list(buf.shape)} for a parameter of "
+                        f"shape {list(param.shape)}"
+                    )
 
 
 def _save(layout, task, config, info, epoch, record, best, best_epoch, improved, loop) -> None:
@@ -350,9 +391,14 @@ def _summarise(task, layout: RunLayout, records, best_epoch, epoch_s, dist) -> d
         write_json(layout.summary, summary)
         log.info(
             "%s done: best %s %s at epoch %s (untrained %s, final %s) -> %s",
-            task.name, metric, _fmt(summary[f"best_{metric}"]), best_epoch,
-            _fmt(summary[f"untrained_{metric}"]), _fmt(summary[f"final_{metric}"]), layout.root,
-        )  # fmt: skip
+            task.name,
+            metric,
+            _fmt(summary[f"best_{metric}"]),
+            best_epoch,
+            _fmt(summary[f"untrained_{metric}"]),
+            _fmt(summary[f"final_{metric}"]),
+            layout.root,
+        )
     return summary
 
 

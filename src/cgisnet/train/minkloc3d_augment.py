@@ -63,14 +63,18 @@ class MinkLoc3DAugmentConfig:
                 raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
         (a0, a1), (r0, r1) = self.block_area, self.block_ratio
         if not (0 < a0 <= a1 <= 1 and 0 < r0 <= r1):
-            raise ValueError(f"need 0 < block_area <= 1 and 0 < block_ratio, ordered; got "
-                             f"{self.block_area}, {self.block_ratio}")  # fmt: skip
+            raise ValueError(
+                f"need 0 < block_area <= 1 and 0 < block_ratio, ordered; got "
+                f"{self.block_area}, {self.block_ratio}"
+            )
 
     def summary(self) -> str:
         """One line for the settings table."""
-        return (f"[ML1] aug_mode 1: jitter {self.jitter_sigma:g}/{self.jitter_clip:g}, remove <= "
-                f"{self.remove_max:g}, translate {self.translate_max:g}, block p "
-                f"{self.block_p:g}, rotate {self.rotate_max_deg:g} deg, flip p {self.flip_p:g}")  # fmt: skip
+        return (
+            f"[ML1] aug_mode 1: jitter {self.jitter_sigma:g}/{self.jitter_clip:g}, remove <= "
+            f"{self.remove_max:g}, translate {self.translate_max:g}, block p "
+            f"{self.block_p:g}, rotate {self.rotate_max_deg:g} deg, flip p {self.flip_p:g}"
+        )
 
 
 def _block(xy: np.ndarray, cfg: MinkLoc3DAugmentConfig, rng: np.random.Generator) -> np.ndarray:

@@ -149,23 +149,43 @@ class PlaceTask:
             items += [(k, paths[k], d) for d in range(cfg.cache.variants) for k in train_keys]
         levels = sorted(set(cfg.head.levels))
         folder = build_feature_cache(
-            root, net, self.pipeline, items, levels, self.data.manifest.dataset_id,
-            cfg.cache.dtype, cfg.cache.chunk_keyframes, cfg.batch_clouds, cfg.loop.num_workers,
-            dist.rank, dist.world_size, self.progress and dist.is_main,
-        )  # fmt: skip
+            root,
+            net,
+            self.pipeline,
+            items,
+            levels,
+            self.data.manifest.dataset_id,
+            cfg.cache.dtype,
+            cfg.cache.chunk_keyframes,
+            cfg.batch_clouds,
+            cfg.loop.num_workers,
+            dist.rank,
+            dist.world_size,
+            self.progress and dist.is_main,
+        )
         if dist.enabled:
             barrier(dist)
             if dist.is_main:
                 keys = [variant_key(k, d) for k, _, d in items]
-                write_cache_index(folder, keys, cfg.cache.chunk_keyframes, levels, cfg.cache.dtype,
-                                  net, self.pipeline)  # fmt: skip
+                write_cache_index(
+                    folder,
+                    keys,
+                    cfg.cache.chunk_keyframes,
+                    levels,
+                    cfg.cache.dtype,
+                    net,
+                    self.pipeline,
+                )
             barrier(dist)
         self.cache = FeatureCache(folder, net.kpconv_cfg.num_levels)
         self.cache_s = time.perf_counter() - start
         log.info(
-            "encoder cache %s: %d inputs, %.2f MB each (%s)", folder, len(self.cache),
-            self.cache.disk_bytes() / max(len(self.cache), 1) / 2**20, cfg.cache.dtype,
-        )  # fmt: skip
+            "encoder cache %s: %d inputs, %.2f MB each (%s)",
+            folder,
+            len(self.cache),
+            self.cache.disk_bytes() / max(len(self.cache), 1) / 2**20,
+            cfg.cache.dtype,
+        )
 
     @torch.no_grad()
     def _init_clusters(self) -> None:
@@ -183,8 +203,12 @@ class PlaceTask:
             collate = Collate(self.net.kpconv_cfg.pyramid(random_grid_rotation=False))
             parts: dict[int, list[torch.Tensor]] = {lvl: [] for lvl in levels}
             for i in range(0, len(chosen), self.cfg.batch_clouds):
-                batch = collate([self.pipeline.place_input(read_cloud_ply(self.data.paths[k]), k)
-                                 for k in chosen[i : i + self.cfg.batch_clouds]])  # fmt: skip
+                batch = collate(
+                    [
+                        self.pipeline.place_input(read_cloud_ply(self.data.paths[k]), k)
+                        for k in chosen[i : i + self.cfg.batch_clouds]
+                    ]
+                )
                 out = self.net.encode(batch.to(self.device))
                 for lvl in levels:
                     parts[lvl].append(out[lvl])
@@ -204,8 +228,9 @@ class PlaceTask:
         steps, inputs = self._epoch_steps(epoch)
         net.train()
         losses, active, norms = [], 0, {}
-        batches = step_batches(net, self.pipeline, data, inputs, self.cache is None,
-                               cfg.loop.num_workers)  # fmt: skip
+        batches = step_batches(
+            net, self.pipeline, data, inputs, self.cache is None, cfg.loop.num_workers
+        )
         show = self.progress and dist.is_main
         bar = tqdm(steps, desc=f"epoch {epoch}", unit="step", disable=not show, leave=False)
         for group, step_inputs, batch in zip(bar, inputs, batches, strict=True):
@@ -218,8 +243,11 @@ class PlaceTask:
                 desc = self.model(levels, lengths)
             else:
                 batch = batch.to(self.device)
-                desc = self.model(batch) if net.train_encoder else self.model(
-                    net.encode(batch), batch.lengths)  # fmt: skip
+                desc = (
+                    self.model(batch)
+                    if net.train_encoder
+                    else self.model(net.encode(batch), batch.lengths)
+                )
             per_tuple = tuple_loss(desc, rows, cfg)
             loss = per_tuple.mean()
             if net.train_encoder and cfg.encoder.deform_regularizer:
@@ -238,8 +266,13 @@ class PlaceTask:
         totals = torch.tensor(counts, dtype=torch.float64, device=self.device)
         loss_sum, active_sum, num_tuples, num_steps = all_reduce_sum(totals, dist).tolist()
         n = max(num_tuples, 1)
-        return {"loss": loss_sum / n, "active_fraction": active_sum / n,
-                "tuples": int(num_tuples), "steps": int(num_steps), "grad_norm": norms}  # fmt: skip
+        return {
+            "loss": loss_sum / n,
+            "active_fraction": active_sum / n,
+            "tuples": int(num_tuples),
+            "steps": int(num_steps),
+            "grad_norm": norms,
+        }
 
     def _epoch_steps(self, epoch: int):
         """This rank's steps of an epoch (their tuples), and per step its distinct (key, draw)
@@ -277,10 +310,13 @@ class PlaceTask:
             batch = cfg.batch_clouds
         x, _ = describe_keyframes(describer, data.manifest, data.val_keyframes, batch, False)
         results = evaluate_descriptors(
-            x, data.val_keyframes, data.val_truth, method=cfg.name,
+            x,
+            data.val_keyframes,
+            data.val_truth,
+            method=cfg.name,
             dataset={"root": data.manifest.root.as_posix(), "split": cfg.val_split},
             cfg=VAL_PROTOCOL,
-        )  # fmt: skip
+        )
         out = {f"val_recall_at_{k}": float(v) for k, v in results["recall_at_k"].items()}
         out["val_s"] = time.perf_counter() - start
         return out
@@ -311,10 +347,14 @@ class PlaceTask:
         return {
             "skipped_anchors": self.data.sampler.skipped,
             "anchors": len(self.data.sampler),
-            "cache": None if cache is None else {
-                "folder": str(cache.folder), "dtype": self.cfg.cache.dtype,
-                "keyframes": len(cache), "bytes": cache.disk_bytes(),
+            "cache": None
+            if cache is None
+            else {
+                "folder": str(cache.folder),
+                "dtype": self.cfg.cache.dtype,
+                "keyframes": len(cache),
+                "bytes": cache.disk_bytes(),
                 "mb_per_keyframe": cache.disk_bytes() / max(len(cache), 1) / 2**20,
                 "prepare_s": self.cache_s,
             },
-        }  # fmt: skip
+        }

@@ -110,8 +110,9 @@ class PointTrainingConfig:
         if self.queries_per_step < 1 or self.batch_clouds < 1:
             raise ValueError("queries_per_step and batch_clouds must be >= 1")
         if self.max_tuples_per_epoch is not None and self.max_tuples_per_epoch < 1:
-            raise ValueError(f"max_tuples_per_epoch must be >= 1 or null, got "
-                             f"{self.max_tuples_per_epoch}")  # fmt: skip
+            raise ValueError(
+                f"max_tuples_per_epoch must be >= 1 or null, got {self.max_tuples_per_epoch}"
+            )
 
 
 INPUT_NAMES = {
@@ -161,9 +162,14 @@ class PointMethod:
 
 
 def train_point_baseline(
-    method: PointMethod, dataset_dir: str | Path, out_dir: str | Path, cfg: Any,
-    device: str = "auto", resume: bool = True, progress: bool = True,
-) -> dict[str, Any]:  # fmt: skip
+    method: PointMethod,
+    dataset_dir: str | Path,
+    out_dir: str | Path,
+    cfg: Any,
+    device: str = "auto",
+    resume: bool = True,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Train `method` into `out_dir`; returns (and writes to `summary.json`) the run's summary."""
     task = PointBaselineTask(method, Path(dataset_dir), cfg, progress)
     return run_training(task, cfg, cfg.loop, out_dir, device, resume, progress)
@@ -177,9 +183,14 @@ def tuple_losses(
     p, n = train.tuples.num_positives, train.tuples.num_negatives
     desc = net(batch).reshape(num_tuples, 1 + p + n + 1, -1)
     return lazy_quadruplet_squared_loss(
-        desc[:, 0], desc[:, 1 : 1 + p], desc[:, 1 + p : 1 + p + n], desc[:, -1],
-        train.loss.margin, train.loss.second_margin, train.loss.positive,
-    )  # fmt: skip
+        desc[:, 0],
+        desc[:, 1 : 1 + p],
+        desc[:, 1 + p : 1 + p + n],
+        desc[:, -1],
+        train.loss.margin,
+        train.loss.second_margin,
+        train.loss.positive,
+    )
 
 
 def training_inputs(
@@ -208,10 +219,14 @@ class _StepInputs(Dataset):
         return len(self.steps)
 
     def __getitem__(self, i: int) -> torch.Tensor:
-        return torch.from_numpy(np.stack([
-            self.prepare(self.model_cfg, self.read(self.paths[k]), k, d)
-            for k, d in self.steps[i]
-        ]))  # fmt: skip
+        return torch.from_numpy(
+            np.stack(
+                [
+                    self.prepare(self.model_cfg, self.read(self.paths[k]), k, d)
+                    for k, d in self.steps[i]
+                ]
+            )
+        )
 
 
 class PointBaselineTask:
@@ -237,13 +252,17 @@ class PointBaselineTask:
         self.reads = self.method.reads(cfg.model)
         described = describer_input(self.describer())
         if described != self.reads:  # training must see what evaluation will hand the net
-            raise ConfigError(f"{self.name}: the describer reads {described!r} but the method "
-                              f"says it reads {self.reads!r}")  # fmt: skip
-        self.paths, self.read = training_inputs(self.data.manifest, list(self.data.paths),
-                                                self.reads)  # fmt: skip
+            raise ConfigError(
+                f"{self.name}: the describer reads {described!r} but the method "
+                f"says it reads {self.reads!r}"
+            )
+        self.paths, self.read = training_inputs(
+            self.data.manifest, list(self.data.paths), self.reads
+        )
         opt = train.optimiser
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=opt.lr,
-                                          weight_decay=opt.weight_decay)  # fmt: skip
+        self.optimizer = torch.optim.Adam(
+            self.net.parameters(), lr=opt.lr, weight_decay=opt.weight_decay
+        )
         self.scheduler = torch.optim.lr_scheduler.ExponentialLR(self.optimizer, opt.lr_decay)
 
     def can_validate(self) -> bool:
@@ -259,16 +278,20 @@ class PointBaselineTask:
         inputs = []
         for step, group in enumerate(groups):
             keys = [sampler.keys[m] for t in group for m in t.members()]
-            draws = (step_draws(keys, train.tuples.seed, epoch, step, None)
-                     if train.train_variation else [None] * len(keys))  # fmt: skip
+            draws = (
+                step_draws(keys, train.tuples.seed, epoch, step, None)
+                if train.train_variation
+                else [None] * len(keys)
+            )
             inputs.append(list(zip(keys, draws, strict=True)))
         return groups, inputs
 
     def step_batches(self, inputs: list[list[tuple[str, int | None]]]) -> DataLoader:
         """Per step, the stacked (M, N, C) input of its members (prepared in DataLoader workers)."""
         dataset = _StepInputs(inputs, self.paths, self.read, self.method.prepare, self.cfg.model)
-        return DataLoader(dataset, batch_size=None, shuffle=False,
-                          num_workers=self.cfg.loop.num_workers)  # fmt: skip
+        return DataLoader(
+            dataset, batch_size=None, shuffle=False, num_workers=self.cfg.loop.num_workers
+        )
 
     def step_loss(self, group: list, batch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(objective, per-item losses) of one step: the method's `step_loss`, or the lazy
@@ -282,9 +305,14 @@ class PointBaselineTask:
         groups, inputs = self.epoch_steps(epoch)
         self.net.train()
         losses, active, clouds, tuples, start = [], 0, 0, 0, time.perf_counter()
-        bar = tqdm(zip(groups, self.step_batches(inputs), strict=True), total=len(groups),
-                   desc=f"epoch {epoch}", unit="step", disable=not self.progress,
-                   leave=False)  # fmt: skip
+        bar = tqdm(
+            zip(groups, self.step_batches(inputs), strict=True),
+            total=len(groups),
+            desc=f"epoch {epoch}",
+            unit="step",
+            disable=not self.progress,
+            leave=False,
+        )
         for group, batch in bar:
             loss, per_item = self.step_loss(group, batch.to(self.device))
             self.optimizer.zero_grad(set_to_none=True)
@@ -298,9 +326,14 @@ class PointBaselineTask:
         seconds = time.perf_counter() - start
         self.trained_epochs = epoch
         count = max(len(losses), 1)
-        return {"loss": float(np.sum(losses)) / count, "active_fraction": active / count,
-                "tuples": tuples, "steps": len(groups), "train_seconds": seconds,
-                "train_clouds_per_s": clouds / max(seconds, 1e-9)}  # fmt: skip
+        return {
+            "loss": float(np.sum(losses)) / count,
+            "active_fraction": active / count,
+            "tuples": tuples,
+            "steps": len(groups),
+            "train_seconds": seconds,
+            "train_clouds_per_s": clouds / max(seconds, 1e-9),
+        }
 
     def provenance(self) -> str:
         cfg, train = self.cfg, self.cfg.training
@@ -322,35 +355,45 @@ class PointBaselineTask:
     def settings(self) -> dict[str, Any]:
         train = self.cfg.training
         t, loss = train.tuples, train.loss
-        return {"tuples": f"{t.num_positives}+{t.num_negatives}+1",
-                "queries_per_step": train.queries_per_step, "positive": loss.positive,
-                "margins": f"{loss.margin:g}/{loss.second_margin:g}",
-                "lr": train.optimiser.lr, "epochs": self.trained_epochs,
-                "train_variation": train.train_variation}  # fmt: skip
+        return {
+            "tuples": f"{t.num_positives}+{t.num_negatives}+1",
+            "queries_per_step": train.queries_per_step,
+            "positive": loss.positive,
+            "margins": f"{loss.margin:g}/{loss.second_margin:g}",
+            "lr": train.optimiser.lr,
+            "epochs": self.trained_epochs,
+            "train_variation": train.train_variation,
+        }
 
     def describer(self):
-        return self.method.describer(self.net, self.cfg.model, self.name, self.provenance(),
-                                     self.settings())  # fmt: skip
+        return self.method.describer(
+            self.net, self.cfg.model, self.name, self.provenance(), self.settings()
+        )
 
     def validate(self, epoch: int) -> dict[str, Any]:
         """Recall@1/2/3 on the val split."""
         if not self.data.val_keyframes:
             return {}
         start, data, train = time.perf_counter(), self.data, self.cfg.training
-        x, _ = describe_keyframes(self.describer(), data.manifest, data.val_keyframes,
-                                  train.batch_clouds, False)  # fmt: skip
+        x, _ = describe_keyframes(
+            self.describer(), data.manifest, data.val_keyframes, train.batch_clouds, False
+        )
         results = evaluate_descriptors(
-            x, data.val_keyframes, data.val_truth, method=self.name,
+            x,
+            data.val_keyframes,
+            data.val_truth,
+            method=self.name,
             dataset={"root": data.manifest.root.as_posix(), "split": train.val_split},
             cfg=VAL_PROTOCOL,
-        )  # fmt: skip
+        )
         out = {f"val_recall_at_{k}": float(v) for k, v in results["recall_at_k"].items()}
         out["val_s"] = time.perf_counter() - start
         return out
 
     def checkpoint_fields(self) -> dict[str, Any]:
-        return self.method.checkpoint_fields(self.net, self.cfg.model, self.name,
-                                             self.provenance(), self.settings())  # fmt: skip
+        return self.method.checkpoint_fields(
+            self.net, self.cfg.model, self.name, self.provenance(), self.settings()
+        )
 
     def load_checkpoint_fields(self, state: dict[str, Any]) -> None:
         self.net.load_state_dict(state["model"])
@@ -360,10 +403,17 @@ class PointBaselineTask:
         """Nothing beyond the config comparison: the checkpoint holds the whole network."""
 
     def run_info(self) -> dict[str, Any]:
-        return {"stage": "point", "point_method": self.method.key, "reads": self.reads,
-                "dataset": str(self.dataset.resolve()),
-                "dataset_id": self.data.manifest.dataset_id}  # fmt: skip
+        return {
+            "stage": "point",
+            "point_method": self.method.key,
+            "reads": self.reads,
+            "dataset": str(self.dataset.resolve()),
+            "dataset_id": self.data.manifest.dataset_id,
+        }
 
     def summary(self) -> dict[str, Any]:
-        return {"skipped_anchors": self.data.sampler.skipped, "anchors": len(self.data.sampler),
-                "provenance": self.provenance()}  # fmt: skip
+        return {
+            "skipped_anchors": self.data.sampler.skipped,
+            "anchors": len(self.data.sampler),
+            "provenance": self.provenance(),
+        }

@@ -151,23 +151,35 @@ _DEMO = replace(
 _TINY = replace(
     _DEMO,
     name="Indoor DH3D (tiny)",
-    model=DH3DModelConfig(IndoorDH3DConfig(
-        num_points=256, stage2_points=32, global_points=32, init_dim=8, stage1_dim=16,
-        stage2_dim=16, local_dim=16, global_dim=16, attention_dim=32, num_clusters=4,
-        output_dim=16,
-    )),
+    model=DH3DModelConfig(
+        IndoorDH3DConfig(
+            num_points=256,
+            stage2_points=32,
+            global_points=32,
+            init_dim=8,
+            stage1_dim=16,
+            stage2_dim=16,
+            local_dim=16,
+            global_dim=16,
+            attention_dim=32,
+            num_clusters=4,
+            output_dim=16,
+        )
+    ),
     training=replace(_DEMO.training, optimiser=PointAdamConfig(lr=1e-3), max_tuples_per_epoch=8),
     loop=LoopConfig(epochs=3),
-)  # fmt: skip
+)
 
 PRESETS: dict[str, IndoorDH3DTrainConfig] = {
     "paper": _PAPER,
-    "rotate_3d": replace(_PAPER, name="Indoor DH3D (random 3-D rotations)",
-                         model=replace(_PAPER.model,
-                                       augment=DH3DAugmentConfig(rotation="random_3d"))),
+    "rotate_3d": replace(
+        _PAPER,
+        name="Indoor DH3D (random 3-D rotations)",
+        model=replace(_PAPER.model, augment=DH3DAugmentConfig(rotation="random_3d")),
+    ),
     "demo": _DEMO,
     "tiny": _TINY,
-}  # fmt: skip
+}
 """Named Indoor DH3D configurations."""
 
 
@@ -185,8 +197,11 @@ def _checkpoint_fields(net, model, name, provenance, settings) -> dict[str, Any]
 
 def _augment_settings(model: DH3DModelConfig) -> dict[str, Any]:
     a = model.augment
-    return {"jitter": f"{a.jitter_sigma:g}/{a.jitter_clip:g}", "rotation": a.rotation,
-            "objective": "global only, end to end"}  # fmt: skip
+    return {
+        "jitter": f"{a.jitter_sigma:g}/{a.jitter_clip:g}",
+        "rotation": a.rotation,
+        "objective": "global only, end to end",
+    }
 
 
 def _reads(model: DH3DModelConfig) -> str:

@@ -124,15 +124,26 @@ _DEMO = replace(
 _TINY = replace(
     _DEMO,
     name="MinkLoc3D (tiny)",
-    model=replace(_DEMO.model, network=MinkLoc3DConfig(
-        quantization_m=0.1, planes=(8, 16, 16), feature_size=16, output_dim=16, num_points=256,
-        reads="clouds",
-    )),
-    training=replace(_DEMO.training, tuples=TupleConfig(num_positives=2, num_negatives=2),
-                     optimiser=PointAdamConfig(lr=1e-3), queries_per_step=2,
-                     max_tuples_per_epoch=4),
+    model=replace(
+        _DEMO.model,
+        network=MinkLoc3DConfig(
+            quantization_m=0.1,
+            planes=(8, 16, 16),
+            feature_size=16,
+            output_dim=16,
+            num_points=256,
+            reads="clouds",
+        ),
+    ),
+    training=replace(
+        _DEMO.training,
+        tuples=TupleConfig(num_positives=2, num_negatives=2),
+        optimiser=PointAdamConfig(lr=1e-3),
+        queries_per_step=2,
+        max_tuples_per_epoch=4,
+    ),
     loop=LoopConfig(epochs=3),
-)  # fmt: skip
+)
 
 PRESETS: dict[str, MinkLoc3DTrainConfig] = {
     "paper": _PAPER,
@@ -151,8 +162,10 @@ def _settings(model: MinkLoc3DModelConfig, settings: dict[str, Any]) -> dict[str
     """The task's settings with the quadruplet's fields replaced by this method's loss."""
     out = {k: v for k, v in settings.items() if k not in ("positive", "margins")}
     loss = model.loss
-    out["loss"] = (f"batch-hard triplet, margin {loss.margin:g}, "
-                   f"{'swap' if loss.swap else 'no swap'}, Euclidean")  # fmt: skip
+    out["loss"] = (
+        f"batch-hard triplet, margin {loss.margin:g}, "
+        f"{'swap' if loss.swap else 'no swap'}, Euclidean"
+    )
     if settings.get("train_variation"):
         out["augment"] = model.augment.summary()
     return out

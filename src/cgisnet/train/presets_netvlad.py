@@ -46,8 +46,9 @@ class NetVLADLossConfig:
 
     def __post_init__(self) -> None:
         if not self.margin > 0 or self.second_margin < 0:
-            raise ValueError(f"need margin > 0 and second_margin >= 0, got {self.margin}, "
-                             f"{self.second_margin}")  # fmt: skip
+            raise ValueError(
+                f"need margin > 0 and second_margin >= 0, got {self.margin}, {self.second_margin}"
+            )
 
 
 @dataclass(frozen=True)
@@ -118,8 +119,10 @@ class NetVLADTrainConfig:
 
     def __post_init__(self) -> None:
         if self.tuples_per_step < 1 or self.batch_images < 1:
-            raise ValueError(f"need tuples_per_step >= 1 and batch_images >= 1, got "
-                             f"{self.tuples_per_step}, {self.batch_images}")  # fmt: skip
+            raise ValueError(
+                f"need tuples_per_step >= 1 and batch_images >= 1, got "
+                f"{self.tuples_per_step}, {self.batch_images}"
+            )
         if self.max_tuples_per_epoch is not None and self.max_tuples_per_epoch < 1:
             raise ValueError(
                 f"max_tuples_per_epoch must be >= 1 or null, got {self.max_tuples_per_epoch}"

@@ -198,22 +198,32 @@ _BENCH = replace(
 def _ablations(base: PlaceConfig, label: str) -> dict[str, PlaceConfig]:
     """The paper's variants of `base` (Table II): w/o colour, w/o geometry, fixed density."""
     return {
-        "no_colour": replace(base, name=f"CGiS-Net ({label}w/o colour)",
-                             input=replace(base.input, use_colour=False)),
-        "no_geometry": replace(base, name=f"CGiS-Net ({label}w/o geometry)",
-                               head=replace(base.head, levels=(2, 3, 4))),
-        "fixed_density": replace(base, name=f"CGiS-Net ({label}fixed density)",
-                                 input=replace(base.input, max_points=4096, use_colour=False)),
-    }  # fmt: skip
+        "no_colour": replace(
+            base, name=f"CGiS-Net ({label}w/o colour)", input=replace(base.input, use_colour=False)
+        ),
+        "no_geometry": replace(
+            base, name=f"CGiS-Net ({label}w/o geometry)", head=replace(base.head, levels=(2, 3, 4))
+        ),
+        "fixed_density": replace(
+            base,
+            name=f"CGiS-Net ({label}fixed density)",
+            input=replace(base.input, max_points=4096, use_colour=False),
+        ),
+    }
 
 
 def _small_no_semantics(base: PlaceConfig, label: str, tuples: int, epochs: int) -> PlaceConfig:
     """ "w/o semantics" at CPU size: the `small` encoder trained from scratch on ≤ 2,000 points
     (uncached, so every step runs the encoder: far fewer tuples than `base`)."""
-    return replace(base, name=f"CGiS-Net ({label}, w/o semantics)",
-                   encoder=EncoderConfig(train=True, preset="small"), cache=CacheConfig(enabled=False),
-                   input=InputConfig(max_points=2000), max_tuples_per_epoch=tuples,
-                   loop=LoopConfig(epochs=epochs))  # fmt: skip
+    return replace(
+        base,
+        name=f"CGiS-Net ({label}, w/o semantics)",
+        encoder=EncoderConfig(train=True, preset="small"),
+        cache=CacheConfig(enabled=False),
+        input=InputConfig(max_points=2000),
+        max_tuples_per_epoch=tuples,
+        loop=LoopConfig(epochs=epochs),
+    )
 
 
 PRESETS: dict[str, PlaceConfig] = {

@@ -63,28 +63,43 @@ _DEMO = replace(
     _CGIS_TUPLES,
     name="PointNetVLAD (demo)",
     model=replace(_PAPER.model, num_points=256, feature_dim=256, cluster_size=16),
-    training=replace(_CGIS_TUPLES.training, optimiser=PointAdamConfig(lr=1e-4),
-                     max_tuples_per_epoch=64),
+    training=replace(
+        _CGIS_TUPLES.training, optimiser=PointAdamConfig(lr=1e-4), max_tuples_per_epoch=64
+    ),
     loop=LoopConfig(epochs=3),
-)  # fmt: skip
+)
 _TINY = replace(
     _DEMO,
     name="PointNetVLAD (tiny)",
-    model=replace(_PAPER.model, reads="clouds", normalise="camera", num_points=256,
-                  feature_dim=64, cluster_size=8, output_dim=32),
-    training=replace(_DEMO.training, tuples=TupleConfig(num_positives=2, num_negatives=4),
-                     optimiser=PointAdamConfig(lr=1e-3), max_tuples_per_epoch=4),
+    model=replace(
+        _PAPER.model,
+        reads="clouds",
+        normalise="camera",
+        num_points=256,
+        feature_dim=64,
+        cluster_size=8,
+        output_dim=32,
+    ),
+    training=replace(
+        _DEMO.training,
+        tuples=TupleConfig(num_positives=2, num_negatives=4),
+        optimiser=PointAdamConfig(lr=1e-3),
+        max_tuples_per_epoch=4,
+    ),
     loop=LoopConfig(epochs=3),
-)  # fmt: skip
+)
 
 PRESETS: dict[str, PointNetVLADTrainConfig] = {
     "paper": _PAPER,
     "cgis_tuples": _CGIS_TUPLES,
-    "oxford_norm": replace(_PAPER, name="PointNetVLAD (Oxford normalisation)",
-                           model=replace(_PAPER.model, normalise="oxford")),
+    "oxford_norm": replace(
+        _PAPER,
+        name="PointNetVLAD (Oxford normalisation)",
+        model=replace(_PAPER.model, normalise="oxford"),
+    ),
     "demo": _DEMO,
     "tiny": _TINY,
-}  # fmt: skip
+}
 """Named PointNetVLAD configurations."""
 
 

@@ -130,8 +130,12 @@ class SegmentationTask:
         )
         log.info(
             "stage 1: %d train / %d val clouds, cap %d points, budget %d points/batch, limits %s",
-            len(self.train_set), len(self.val_set), max_in, limit, net.neighbor_limits,
-        )  # fmt: skip
+            len(self.train_set),
+            len(self.val_set),
+            max_in,
+            limit,
+            net.neighbor_limits,
+        )
 
     def _calibrate(
         self, train: SegmentationClouds, sizes: np.ndarray, net: KPConvConfig
@@ -148,9 +152,11 @@ class SegmentationTask:
             pick = np.sort(rng.permutation(len(train))[: cfg.batches.calibration_clouds])
             subset = torch.utils.data.Subset(XyzOnly(capped), pick.tolist())
             limits = calibrate_neighbor_limits(
-                subset, net.pyramid(False), cfg.batches.neighbor_untouched_ratio,
+                subset,
+                net.pyramid(False),
+                cfg.batches.neighbor_untouched_ratio,
                 num_workers=cfg.loop.num_workers,
-            )  # fmt: skip
+            )
             net = replace(net, neighbor_limits=tuple(limits))
         limit = calibrate_batch_limit(
             np.minimum(sizes, max_in), cfg.batches.batch_num, cfg.loop.seed
@@ -176,18 +182,29 @@ class SegmentationTask:
         cfg, dist = self.cfg, self.dist
         self.train_set.set_epoch(epoch - 1)
         batches = epoch_batches(
-            self.sizes, self.calibration[1], cfg.loop.seed, epoch - 1, cfg.batches.epoch_steps,
-            dist.world_size, dist.rank,
-        )  # fmt: skip
+            self.sizes,
+            self.calibration[1],
+            cfg.loop.seed,
+            epoch - 1,
+            cfg.batches.epoch_steps,
+            dist.world_size,
+            dist.rank,
+        )
         loader = self._loader(self.train_set, batches, self.train_collate)
-        return train_one_epoch(self.wrapped, loader, self.optimizer, cfg, self.net, self.device,
-                               dist, self.progress)  # fmt: skip
+        return train_one_epoch(
+            self.wrapped, loader, self.optimizer, cfg, self.net, self.device, dist, self.progress
+        )
 
     def validate(self, epoch: int) -> dict[str, Any]:
         """Validation metrics (+ the confusion plot on rank 0); None values without data."""
         broadcast_buffers(self.wrapped, self.dist)
-        conf = confusion_matrix(self.wrapped, self.val_loader, self.net.num_classes, self.device,
-                                self.dist.is_main and self.progress)  # fmt: skip
+        conf = confusion_matrix(
+            self.wrapped,
+            self.val_loader,
+            self.net.num_classes,
+            self.device,
+            self.dist.is_main and self.progress,
+        )
         conf = all_reduce_sum(conf, self.dist).cpu().numpy()
         metrics = iou_metrics(conf)
         if self.dist.is_main and conf.sum() > 0:
@@ -204,8 +221,11 @@ class SegmentationTask:
 
     def _calibration_record(self) -> dict[str, Any]:
         max_in, limit = self.calibration
-        return {"max_in_points": max_in, "batch_limit_points": limit,
-                "neighbor_limits": list(self.net.neighbor_limits or [])}  # fmt: skip
+        return {
+            "max_in_points": max_in,
+            "batch_limit_points": limit,
+            "neighbor_limits": list(self.net.neighbor_limits or []),
+        }
 
     def load_checkpoint_fields(self, state: dict[str, Any]) -> None:
         self.model.load_state_dict(state["model"])
@@ -304,6 +324,10 @@ def _stored_calibration(state: dict, path: Path) -> tuple[int, int]:
     fields = ("max_in_points", "batch_limit_points")
     values = [calibration.get(f) if isinstance(calibration, dict) else None for f in fields]
     if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in values):
-        raise FormatError(path, "calibration", "{max_in_points, batch_limit_points}: positive "
-                          "integers", repr(calibration)[:80])  # fmt: skip
+        raise FormatError(
+            path,
+            "calibration",
+            "{max_in_points, batch_limit_points}: positive integers",
+            repr(calibration)[:80],
+        )
     return values[0], values[1]

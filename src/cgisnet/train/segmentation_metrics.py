@@ -104,8 +104,15 @@ def plot_confusion(conf: np.ndarray, out_png: str | Path, title: str = "") -> Pa
     ax.set_title(title, fontsize=9)
     for (i, j), v in np.ndenumerate(sub / rows):
         if v >= 0.005:
-            ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=6,
-                    color="white" if v > 0.5 else "black")  # fmt: skip
+            ax.text(
+                j,
+                i,
+                f"{v:.2f}",
+                ha="center",
+                va="center",
+                fontsize=6,
+                color="white" if v > 0.5 else "black",
+            )
     fig.colorbar(im, ax=ax, fraction=0.046)
     fig.tight_layout()
     path = atomic_save_png(fig, out_png, dpi=110)
