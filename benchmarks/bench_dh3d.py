@@ -32,13 +32,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from cgisnet.io.cloud import Cloud
 from cgisnet.losses.quadruplet_squared import lazy_quadruplet_squared_loss
-from cgisnet.models.dh3d import (
-    IndoorDH3DConfig,
-    IndoorDH3DDescriber,
-    build_indoor_dh3d,
-    dh3d_points,
-)
-from cgisnet.models.dh3d_layers import _fps_torch, gather, knn_brute_force, nearest_to_centroid
+from cgisnet.methods.dh3d.describer import IndoorDH3DDescriber, dh3d_points
+from cgisnet.methods.dh3d.layers import _fps_torch, gather, knn_brute_force, nearest_to_centroid
+from cgisnet.methods.dh3d.network import IndoorDH3DConfig, build_indoor_dh3d
 from timing import best_of
 
 

@@ -33,10 +33,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from cgisnet.io.errors import ConfigError
 from cgisnet.losses.place import lazy_quadruplet_loss
-from cgisnet.models import image_netvlad
-from cgisnet.models.image_netvlad import ImageNetVLADConfig, ImageNetVLADDescriber, ImageNetVLADNet
-from cgisnet.models.vgg16 import prepare_images
-from cgisnet.train.image_netvlad import netvlad_triplet_loss
+from cgisnet.methods.netvlad import network as image_netvlad
+from cgisnet.methods.netvlad.describer import ImageNetVLADDescriber
+from cgisnet.methods.netvlad.losses import netvlad_triplet_loss
+from cgisnet.methods.netvlad.network import ImageNetVLADConfig, ImageNetVLADNet
+from cgisnet.methods.netvlad.vgg16 import prepare_images
 from timing import best_of
 
 TUPLES = 4

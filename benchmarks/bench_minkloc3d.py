@@ -15,7 +15,7 @@ needed. Measured per quantisation step q:
    step: 8 tuples of 1 + 1 + 1 + 1 = 32) with the batch-hard triplet loss (clouds 2k and 2k + 1
    positive, every other pair negative);
 4. references on the same machine in the same run: the histogram descriptor
-   (`cgisnet.baselines.histogram`) on the same clouds, and the plain float32 GEMM
+   (`cgisnet.methods.histogram`) on the same clouds, and the plain float32 GEMM
    (4,096 × 128) · (128 × 1,024) that bench_pointnetvlad.py also times, so numbers from a loaded
    machine can be scaled and compared.
 The machine is shared: the load average is printed with the numbers. Results also go to
@@ -36,16 +36,16 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from cgisnet.baselines.histogram import HistogramDescriptor
 from cgisnet.io.cloud import Cloud
 from cgisnet.losses.batch_hard_triplet import batch_hard_triplet_loss
-from cgisnet.models.minkloc3d import (
+from cgisnet.methods.histogram import HistogramDescriptor
+from cgisnet.methods.minkloc3d.describer import (
     MinkLoc3DConfig,
     MinkLoc3DDescriber,
     build_minkloc3d,
     fixed_points,
 )
-from cgisnet.models.minkloc3d_net import quantise_batch
+from cgisnet.methods.minkloc3d.network import quantise_batch
 from timing import best_of
 
 

@@ -34,17 +34,19 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from cgisnet.io.cloud import read_cloud_ply
+from cgisnet.methods.cgisnet.cached_taps import FeatureCache
+from cgisnet.methods.cgisnet.describer import PlaceDescriber
+from cgisnet.methods.cgisnet.feature_cache import build_feature_cache
+from cgisnet.methods.cgisnet.place_data import CachedHead
+from cgisnet.methods.cgisnet.presets import PRESETS, CacheConfig
+from cgisnet.methods.cgisnet.stage2 import PlaceTask
 from cgisnet.models import KPFCNN, preset
 from cgisnet.models.checkpoint import config_dict, save_checkpoint
-from cgisnet.models.describer import PlaceDescriber
 from cgisnet.models.device import resolve_device
 from cgisnet.retrieval.describe import describe_keyframes
-from cgisnet.train.feature_cache import FeatureCache, build_feature_cache
 from cgisnet.train.loop import LoopConfig
-from cgisnet.train.place import PlaceTask
-from cgisnet.train.place_data import CachedHead, open_place_data, step_keys
-from cgisnet.train.presets_place import PRESETS, CacheConfig
 from cgisnet.train.runtime import Distributed
+from cgisnet.train.tuple_data import open_place_data, step_keys
 
 log = logging.getLogger("bench_place_cache")
 PAPER_LIMITS = (35, 42, 298, 277, 86)

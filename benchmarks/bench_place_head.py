@@ -31,8 +31,8 @@ import torch.nn.functional as F
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
+from cgisnet.methods.cgisnet.place_head import PlaceHead, PlaceHeadConfig
 from cgisnet.models import KPFCNN, preset
-from cgisnet.models.place_head import PlaceHead, PlaceHeadConfig
 
 log = logging.getLogger("bench_place_head")
 NUM_CLOUDS = 10

@@ -14,7 +14,7 @@ build is needed. Measured:
 2. one training step: forward + backward + Adam step of `--queries` tuples of
    1 + 2 + `--negatives` + 1 clouds (the paper's tuple: 22 clouds), the loss of `train-point`;
 3. references on the same machine in the same run: the histogram descriptor
-   (`cgisnet.baselines.histogram`) on the same clouds, and a plain float32 GEMM
+   (`cgisnet.methods.histogram`) on the same clouds, and a plain float32 GEMM
    (4,096 × 128) · (128 × 1,024) — the trunk's conv5 on one cloud — so numbers from a loaded
    machine can be scaled.
 The machine is shared: the load average is printed with the numbers. Results also go to
@@ -34,18 +34,19 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from cgisnet.baselines.histogram import HistogramDescriptor
 from cgisnet.data.tuples import TupleConfig
 from cgisnet.io.cloud import Cloud
 from cgisnet.io.machine import machine_info
-from cgisnet.models.pointnetvlad import (
+from cgisnet.methods.histogram import HistogramDescriptor
+from cgisnet.methods.point.config import PointTrainingConfig
+from cgisnet.methods.point.task import tuple_losses
+from cgisnet.methods.pointnetvlad.network import (
     PointNetVLADConfig,
     PointNetVLADDescriber,
     build_pointnetvlad,
     prepare_points,
 )
-from cgisnet.train.point_baseline import PointTrainingConfig, tuple_losses
-from cgisnet.train.presets_point import PRESETS
+from cgisnet.methods.pointnetvlad.presets import PRESETS
 from timing import best_of
 
 

@@ -39,17 +39,17 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from cgisnet.baselines.histogram import HistogramDescriptor
-from cgisnet.baselines.sift_bow import (
-    PRESETS,
-    SiftBowDescriptor,
-    bow_vector,
-    learn_vocabulary,
-    sift_descriptors,
-)
-from cgisnet.baselines.vocabulary import assign_words, word_index
 from cgisnet.io.cloud import Cloud
 from cgisnet.io.images import read_rgb_image
+from cgisnet.methods.histogram import HistogramDescriptor
+from cgisnet.methods.sift_bow.config import PRESETS
+from cgisnet.methods.sift_bow.describer import SiftBowDescriptor, bow_vector
+from cgisnet.methods.sift_bow.vocabulary import (
+    assign_words,
+    learn_vocabulary,
+    sift_descriptors,
+    word_index,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_IMAGES = REPO.parent / "shared" / "data" / "hololens-office" / "images"

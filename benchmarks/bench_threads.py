@@ -36,14 +36,14 @@ STEPS = ("stage1", "stage2", "evaluate")
 
 def child(step: str, threads: int, dataset: Path, stage1: Path, work: Path) -> float:
     """Run one step in this process; returns its seconds."""
-    from cgisnet.retrieval.describer import load_describer
+    from cgisnet.methods.cgisnet.presets import PRESETS as PLACE
+    from cgisnet.methods.cgisnet.stage1 import train_segmentation
+    from cgisnet.methods.cgisnet.stage1_presets import PRESETS as SEGMENTATION
+    from cgisnet.methods.cgisnet.stage2 import train_place
+    from cgisnet.methods.registry import load_describer
     from cgisnet.retrieval.evaluate import evaluate_split
     from cgisnet.train.loop import LoopConfig
-    from cgisnet.train.place import train_place
-    from cgisnet.train.presets_place import PRESETS as PLACE
-    from cgisnet.train.presets_segmentation import PRESETS as SEGMENTATION
     from cgisnet.train.runtime import torch_threads
-    from cgisnet.train.segmentation import train_segmentation
 
     if step == "stage1":
         cfg = SEGMENTATION["small"]
@@ -85,9 +85,9 @@ def timed(args, step: str, threads: int, busy: bool) -> float:
 
 def prepare(args) -> None:
     """The feature cache and a reference stage-2 checkpoint (one epoch), made once."""
+    from cgisnet.methods.cgisnet.presets import PRESETS as PLACE
+    from cgisnet.methods.cgisnet.stage2 import train_place
     from cgisnet.train.loop import LoopConfig
-    from cgisnet.train.place import train_place
-    from cgisnet.train.presets_place import PRESETS as PLACE
 
     cfg = PLACE["demo"]
     cfg = replace(cfg, max_tuples_per_epoch=32, cache=replace(cfg.cache, dir=str(args.out / "cache")),

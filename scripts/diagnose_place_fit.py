@@ -29,10 +29,10 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
+from cgisnet.methods.cgisnet.presets import PRESETS
+from cgisnet.methods.cgisnet.stage2 import PlaceTask, tuple_loss
 from cgisnet.retrieval.evaluate import ProtocolConfig, evaluate_descriptors
 from cgisnet.retrieval.results import top1_failures
-from cgisnet.train.place import PlaceTask, tuple_loss
-from cgisnet.train.presets_place import PRESETS
 from cgisnet.train.runtime import Distributed
 
 
@@ -101,8 +101,8 @@ def probe_report(task, keyframes) -> None:
     """What the frozen taps carry: scan and scene identity, linearly decodable from each level's
     mean-pooled taps, against the histogram descriptor and the mean colour (half of each scan's
     keyframes held out)."""
-    from cgisnet.baselines.histogram import HistogramDescriptor
     from cgisnet.io.cloud import read_cloud_ply
+    from cgisnet.methods.histogram import HistogramDescriptor
 
     m = task.data.manifest
     taps = [task.cache.taps([kf.id])[0] for kf in keyframes]

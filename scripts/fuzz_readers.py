@@ -127,7 +127,7 @@ def load_stage1(folder: Path):
 
 
 def load_place(folder: Path):
-    from cgisnet.models.checkpoint import load_cgisnet
+    from cgisnet.methods.cgisnet.checkpoint import load_cgisnet
 
     return load_cgisnet(folder / "runs" / "place" / "best.pt")
 

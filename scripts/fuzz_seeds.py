@@ -222,9 +222,10 @@ def stage1_checkpoint(folder: Path) -> None:
 def place_checkpoint(folder: Path) -> None:
     """`runs/place/best.pt`: a tiny CGiS-Net with its configs, as stage 2 saves it."""
     from cgisnet.data.inputs import InputConfig, InputPipeline
-    from cgisnet.models.cgisnet import CGiSNet, make_head
-    from cgisnet.models.checkpoint import place_checkpoint_fields, save_checkpoint
-    from cgisnet.models.place_head import PlaceHeadConfig
+    from cgisnet.methods.cgisnet.checkpoint import place_checkpoint_fields
+    from cgisnet.methods.cgisnet.network import CGiSNet, make_head
+    from cgisnet.methods.cgisnet.place_head import PlaceHeadConfig
+    from cgisnet.models.checkpoint import save_checkpoint
     from cgisnet.models.segmentation import KPFCNN
 
     kpfcnn = KPFCNN(_tiny_kpconv())

@@ -7,11 +7,12 @@ from dataclasses import replace
 
 import pytest
 
-from cgisnet.pipeline import PipelineConfig, run_pipeline
+from cgisnet.methods.cgisnet.presets import PRESETS as PLACE
+from cgisnet.methods.cgisnet.stage1_presets import PRESETS as SEGMENTATION
+from cgisnet.pipeline.config import PipelineConfig
+from cgisnet.pipeline.run import run_pipeline
 from cgisnet.retrieval.results import read_results
 from cgisnet.train.loop import LoopConfig
-from cgisnet.train.presets_place import PRESETS as PLACE
-from cgisnet.train.presets_segmentation import PRESETS as SEGMENTATION
 
 
 @pytest.fixture
@@ -34,14 +35,14 @@ def test_pipeline_on_given_scans_writes_results_doc_and_is_idempotent(tmp_path, 
 
     world = tmp_path / "scans"
     generate_world(tiny_config(scenes=5), world)  # 3 train scenes: negatives from 2 others
-    cfg = PipelineConfig(out=tmp_path / "bench", scans=world, workers=1, device="cpu",
-                         stage1_preset="tiny", stage2_preset="tiny",
-                         no_semantics_preset="tiny_no_semantics", sift_bow_preset="tiny",
-                         point_baselines=("pointnetvlad:tiny",),
+    cfg = PipelineConfig(workers=1, device="cpu", stage1_preset="tiny", stage2_preset="tiny",
+                         no_semantics_preset="tiny_no_semantics",
+                         baselines=("sift_bow:tiny", "pointnetvlad:tiny"),
                          splits=("test", "train"),
                          results_md=tmp_path / "docs" / "results.md", title="bench")  # fmt: skip
-    first = run_pipeline(cfg)
-    assert not (cfg.out / "world").exists()  # the given scans were used, nothing generated
+    out = tmp_path / "bench"
+    first = run_pipeline(cfg, out, world)
+    assert not (out / "world").exists()  # the given scans were used, nothing generated
     assert set(first["results"]) == {"test", "train"}
     methods = {"cgisnet", "no_semantics", "sift_bow", "pointnetvlad", "histogram", "random"}
     assert set(first["results"]["train"]) == methods
@@ -52,13 +53,13 @@ def test_pipeline_on_given_scans_writes_results_doc_and_is_idempotent(tmp_path, 
     assert "CGiS-Net (tiny)" in doc and "rescan of the right room" in doc
     assert (tmp_path / "docs" / "images" / "bench_curves.png").read_bytes()[:4] == b"\x89PNG"
     recalls = {m: read_results(p)["recall_at_k"] for m, p in first["results"]["train"].items()}
-    vocabulary_mtime = (cfg.out / "runs" / "sift_bow" / "vocabulary.npz").stat().st_mtime_ns
-    report = (cfg.out / "report" / "report.md").read_text()
+    vocabulary_mtime = (out / "runs" / "sift_bow" / "vocabulary.npz").stat().st_mtime_ns
+    report = (out / "report" / "report.md").read_text()
     assert "SIFT + BoW" in report and "PointNetVLAD (ours:" in report
-    second = run_pipeline(cfg)  # every step finds its output and reuses it
+    second = run_pipeline(cfg, out, world)  # every step finds its output and reuses it
     again = {m: read_results(p)["recall_at_k"] for m, p in second["results"]["train"].items()}
     assert again == recalls
-    vocabulary = cfg.out / "runs" / "sift_bow" / "vocabulary.npz"
+    vocabulary = out / "runs" / "sift_bow" / "vocabulary.npz"
     assert vocabulary.stat().st_mtime_ns == vocabulary_mtime  # kept, not learnt again
     assert second["seconds"]["stage 1 (segmentation)"] < first["seconds"]["stage 1 (segmentation)"]
 
@@ -67,19 +68,22 @@ def test_pipeline_refuses_unknown_presets_and_missing_scans(tmp_path):
     from cgisnet.io.errors import ConfigError
 
     with pytest.raises(ConfigError, match="unknown stage-2 preset 'nope'"):
-        run_pipeline(PipelineConfig(out=tmp_path, stage2_preset="nope"))
+        run_pipeline(PipelineConfig(stage2_preset="nope"), tmp_path)
     with pytest.raises(ConfigError, match="not a folder"):
-        run_pipeline(PipelineConfig(out=tmp_path, scans=tmp_path / "missing"))
+        run_pipeline(PipelineConfig(), tmp_path, tmp_path / "missing")
     with pytest.raises(ConfigError, match="unknown method 'pointnet'"):
-        run_pipeline(PipelineConfig(out=tmp_path, point_baselines=("pointnet:demo",)))
+        run_pipeline(PipelineConfig(baselines=("pointnet:demo",)), tmp_path)
     with pytest.raises(ConfigError, match="unknown pointnetvlad preset 'huge'"):
-        run_pipeline(PipelineConfig(out=tmp_path, point_baselines=("pointnetvlad:huge",)))
+        run_pipeline(PipelineConfig(baselines=("pointnetvlad:huge",)), tmp_path)
+    with pytest.raises(ConfigError, match="histogram is not a trained baseline"):
+        run_pipeline(PipelineConfig(baselines=("histogram",)), tmp_path)
 
 
 def test_the_build_makes_only_the_point_clouds_the_requested_baselines_read():
-    from cgisnet.pipeline import point_inputs
+    from cgisnet.pipeline.training import baseline_inputs
 
-    assert point_inputs({}) == set()
-    assert point_inputs({"pointnetvlad": "tiny"}) == {"clouds"}
-    assert point_inputs({"pointnetvlad": "paper"}) == {"points4096"}
-    assert point_inputs({"pointnetvlad": "paper", "dh3d": "paper"}) == {"points4096", "points8192"}
+    assert baseline_inputs({}) == set()
+    assert baseline_inputs({"pointnetvlad": "tiny"}) == {"clouds"}
+    assert baseline_inputs({"pointnetvlad": "paper"}) == {"points4096"}
+    both = baseline_inputs({"pointnetvlad": "paper", "dh3d": "paper"})
+    assert both == {"points4096", "points8192"}

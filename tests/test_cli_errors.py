@@ -212,5 +212,5 @@ def test_query_names_a_cloud_with_non_finite_points(bad, database, tiny_build, t
 
 def test_report_refuses_a_negative_thumbnail_limit(tmp_path, capsys):
     argv = ["report", str(tmp_path / "r.json"), "--out", str(tmp_path / "r"),
-            "--thumbnail-limit", "-1"]  # fmt: skip
-    fails_with_one_line(capsys, argv, "--thumbnail-limit")
+            "--set", "thumbnail_limit=-1"]  # fmt: skip
+    fails_with_one_line(capsys, argv, "thumbnail_limit")

@@ -21,22 +21,21 @@ from cgisnet.io.atomic_folder import replace_folder, resolve_folder
 from cgisnet.io.config import config_from_dict, config_to_dict
 from cgisnet.io.errors import ConfigError, FormatError, MissingInputError, OutputExistsError
 from cgisnet.io.manifest import Keyframe
+from cgisnet.methods.cgisnet.place_head import PlaceHeadConfig
+from cgisnet.methods.cgisnet.presets import PRESETS as PLACE_PRESETS
+from cgisnet.methods.cgisnet.presets import PlaceConfig
+from cgisnet.methods.cgisnet.stage1_presets import PRESETS as SEGMENTATION_PRESETS
+from cgisnet.methods.cgisnet.stage1_presets import SegmentationConfig
 from cgisnet.models.config import PRESETS as NETWORK_PRESETS
 from cgisnet.models.config import KPConvConfig
 from cgisnet.models.device import resolve_device
-from cgisnet.models.place_head import PlaceHeadConfig
-from cgisnet.retrieval.cli_evaluate import PRESETS as EVALUATE_PRESETS
-from cgisnet.retrieval.cli_evaluate import EvaluateConfig
-from cgisnet.retrieval.evaluate import ProtocolConfig, evaluate_descriptors
+from cgisnet.retrieval.evaluate import PRESETS as EVALUATE_PRESETS
+from cgisnet.retrieval.evaluate import EvaluateConfig, ProtocolConfig, evaluate_descriptors
 from cgisnet.retrieval.results import read_results, write_results
-from cgisnet.scannetpr.cli import PRESETS as BUILD_PRESETS
-from cgisnet.scannetpr.cli import BuildConfig
+from cgisnet.scannetpr.config import PRESETS as BUILD_PRESETS
+from cgisnet.scannetpr.config import BuildConfig
 from cgisnet.scannetpr.ground_truth import ground_truth_document
 from cgisnet.scannetpr.tuples import ScanKeyframes
-from cgisnet.train.presets_place import PRESETS as PLACE_PRESETS
-from cgisnet.train.presets_place import PlaceConfig
-from cgisnet.train.presets_segmentation import PRESETS as SEGMENTATION_PRESETS
-from cgisnet.train.presets_segmentation import SegmentationConfig
 
 
 def refused_in_one_line(capsys, argv: list[str], *named: str) -> str:

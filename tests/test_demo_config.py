@@ -1,26 +1,30 @@
-"""`cgisnet demo`'s preset and flags (the run itself is measured, not tested: README)."""
+"""`cgisnet demo`'s preset and options (the run itself is measured, not tested: README)."""
 
 from __future__ import annotations
 
 import argparse
 
-from cgisnet.demo import DEMO, add_arguments, pipeline_config
-from cgisnet.pipeline import point_inputs, point_runs
+from cgisnet.cli.options import config_from_args
+from cgisnet.cli.pipeline_options import add_pipeline_arguments
+from cgisnet.pipeline.config import DEMO, PRESETS, PipelineConfig
+from cgisnet.pipeline.training import baseline_inputs, baseline_runs
 
 
-def parse(*argv: str) -> argparse.Namespace:
+def config(*argv: str) -> PipelineConfig:
     parser = argparse.ArgumentParser()
-    add_arguments(parser)
-    return parser.parse_args(list(argv))
+    add_pipeline_arguments(parser, "demo")
+    return config_from_args(parser.parse_args(list(argv)), PipelineConfig, PRESETS)
 
 
 def test_the_demo_trains_pointnetvlad_on_the_builders_4096_point_clouds():
-    cfg = pipeline_config(parse(), DEMO)
-    assert cfg.point_baselines == ("pointnetvlad:demo",)
-    assert point_inputs(point_runs(cfg)) == {"points4096"}  # the 8,192-point clouds are not built
+    cfg = config()
+    assert cfg == DEMO and cfg.baselines == ("pointnetvlad:demo", "sift_bow:demo")
+    # the 8,192-point clouds are not built; SIFT + BoW reads the keyframe images
+    assert baseline_inputs(baseline_runs(cfg)) == {"points4096", "images"}
 
 
-def test_point_baselines_flag_alone_leaves_them_out_and_takes_others():
-    assert pipeline_config(parse("--point-baselines"), DEMO).point_baselines == ()
-    cfg = pipeline_config(parse("--point-baselines", "pointnetvlad:tiny", "dh3d:demo"), DEMO)
-    assert point_runs(cfg) == {"pointnetvlad": "tiny", "dh3d": "demo"}
+def test_baselines_are_set_as_method_preset_pairs_of_the_registry():
+    assert config("--set", "baselines=[]").baselines == ()
+    cfg = config("--set", 'baselines=["pointnetvlad:tiny", "dh3d"]')
+    assert baseline_runs(cfg) == {"pointnetvlad": "tiny", "dh3d": "paper"}  # dh3d's default
+    assert config("--set", "world.seed=3").world.seed == 3

@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from cgisnet.baselines.histogram import (
+from cgisnet.io.cloud import Cloud
+from cgisnet.methods.histogram import (
     HistogramConfig,
     HistogramDescriptor,
     colour_blocks,
     soft_histogram,
 )
-from cgisnet.io.cloud import Cloud
 
 
 def make_cloud(seed: int, n: int = 700) -> Cloud:

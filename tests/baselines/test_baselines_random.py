@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from cgisnet.baselines.random_descriptor import RandomConfig, RandomDescriptor, key_seed
 from cgisnet.io.cloud import Cloud
+from cgisnet.methods.random import RandomConfig, RandomDescriptor, key_seed
 
 
 def cloud(n: int = 10, seed: int = 0) -> Cloud:
@@ -54,7 +54,7 @@ def test_keys_and_seed_decide_the_vector():
 
 def test_seed_is_stable_across_processes():
     """No use of Python's salted hash(): another interpreter derives the same seed."""
-    code = "from cgisnet.baselines.random_descriptor import key_seed; print(key_seed('scene0001_00/30', 3))"
+    code = "from cgisnet.methods.random import key_seed; print(key_seed('scene0001_00/30', 3))"
     out = subprocess.run(
         [sys.executable, "-c", code],
         capture_output=True,

@@ -13,28 +13,21 @@ import cv2
 import numpy as np
 import pytest
 
-from cgisnet.baselines.sift_bow import (
-    FORMAT,
-    PRESETS,
-    SiftBowConfig,
-    SiftBowDescriptor,
+from cgisnet.io.errors import ConfigError, FormatError, InputError, MissingInputError
+from cgisnet.methods.sift_bow.config import PRESETS, SiftBowConfig
+from cgisnet.methods.sift_bow.describer import SiftBowDescriptor, bow_vector, load_sift_bow
+from cgisnet.methods.sift_bow.files import FORMAT, read_vocabulary, save_vocabulary
+from cgisnet.methods.sift_bow.vocabulary import (
     Vocabulary,
-    bow_vector,
-    learn_vocabulary,
-    load_sift_bow,
-    read_vocabulary,
-    save_vocabulary,
-    sift_descriptors,
-)
-from cgisnet.baselines.vocabulary import (
     assign_words,
     choose_images,
     inverse_document_frequency,
+    learn_vocabulary,
     raw_sift,
     root_sift,
+    sift_descriptors,
     word_index,
 )
-from cgisnet.io.errors import ConfigError, FormatError, InputError, MissingInputError
 
 CFG = SiftBowConfig(
     image_width=0,  # the images as they are
@@ -244,7 +237,8 @@ def test_without_opencv_the_error_says_what_to_install(
 
 
 def test_save_and_load_give_identical_descriptors(vocabulary: Vocabulary, tmp_path) -> None:
-    from cgisnet.retrieval.describer import describer_input, load_describer
+    from cgisnet.methods.registry import load_describer
+    from cgisnet.retrieval.describer import describer_input
 
     path = save_vocabulary(tmp_path / "bow.npz", vocabulary)
     assert [p.name for p in tmp_path.iterdir()] == ["bow.npz"]  # no temp file left behind
@@ -374,14 +368,14 @@ def write_build(root, images_per_split: dict[str, list[np.ndarray | None]]):
 def run_cli(argv: list[str], monkeypatch: pytest.MonkeyPatch) -> int:
     from cgisnet import cli
 
-    monkeypatch.setitem(cli.COMMANDS, "train-bow", ("cgisnet.train.cli_bow", "SIFT + BoW"))
+    monkeypatch.setitem(cli.COMMANDS, "train-bow", ("cgisnet.cli.train_bow", "SIFT + BoW"))
     return cli.main(argv)
 
 
 def test_train_bow_end_to_end(tmp_path, monkeypatch, capsys) -> None:
     from cgisnet.io.images import read_rgb_image
     from cgisnet.io.manifest import Manifest
-    from cgisnet.retrieval.describer import load_describer
+    from cgisnet.methods.registry import load_describer
 
     build = write_build(tmp_path / "build", {
         "train": [textured(200 + s) for s in range(8)],

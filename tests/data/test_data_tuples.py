@@ -1,4 +1,4 @@
-"""Stage-2 tuple sampling (SPEC D.1, Part 3 item 4) on tuples documents made by the builder."""
+"""Stage-2 tuple sampling (docs/paper.md D.1, choice 4) on tuples documents made by the builder."""
 
 from __future__ import annotations
 

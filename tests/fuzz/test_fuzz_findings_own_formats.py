@@ -15,10 +15,11 @@ import fuzz_seeds
 import numpy as np
 import pytest
 
-from cgisnet.io.artifacts import GroundTruth, PlaceTuples, read_scan_record, segmentation_clouds
+from cgisnet.io.artifacts import GroundTruth, PlaceTuples, segmentation_clouds
 from cgisnet.io.errors import FormatError
 from cgisnet.io.jsonio import read_json
 from cgisnet.io.manifest import Manifest
+from cgisnet.io.scan_record import read_scan_record
 from cgisnet.retrieval.database import PlaceDatabase
 
 

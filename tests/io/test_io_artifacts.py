@@ -7,16 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from cgisnet.io.artifacts import (
-    EVAL_FORMAT,
-    MANIFEST_FORMAT,
-    GroundTruth,
-    PlaceTuples,
-    read_scan_record,
-)
+from cgisnet.io.artifacts import EVAL_FORMAT, MANIFEST_FORMAT, GroundTruth, PlaceTuples
 from cgisnet.io.errors import FormatError, InputError, MissingInputError
 from cgisnet.io.layout import BuildLayout, RunLayout, keyframe_id
 from cgisnet.io.manifest import Manifest
+from cgisnet.io.scan_record import read_scan_record
 
 
 def keyframe(scan="scene0000_00", frame=15, split="test"):

@@ -16,9 +16,9 @@ from cgisnet.io.config import (
     resolve_config,
 )
 from cgisnet.io.errors import ConfigError
-from cgisnet.train.presets_place import PRESETS, PlaceConfig
-from cgisnet.train.presets_segmentation import PRESETS as SEG_PRESETS
-from cgisnet.train.presets_segmentation import SegmentationConfig
+from cgisnet.methods.cgisnet.presets import PRESETS, PlaceConfig
+from cgisnet.methods.cgisnet.stage1_presets import PRESETS as SEG_PRESETS
+from cgisnet.methods.cgisnet.stage1_presets import SegmentationConfig
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))
@@ -97,8 +97,8 @@ def test_parse_value_and_field_docs():
 
 
 def test_field_help_shows_the_parents_defaults_and_the_presets_values():
-    from cgisnet.train.presets_point import PRESETS as PNV_PRESETS
-    from cgisnet.train.presets_point import PointNetVLADTrainConfig
+    from cgisnet.methods.pointnetvlad.presets import PRESETS as PNV_PRESETS
+    from cgisnet.methods.pointnetvlad.presets import PointNetVLADTrainConfig
 
     plain = field_help(PointNetVLADTrainConfig)
     # a nested section's default is its parent's default_factory value, not its class's own

@@ -1,4 +1,4 @@
-"""The deformable regulariser (SPEC A.5) against a per-point, per-kernel-point loop."""
+"""The deformable regulariser (docs/paper.md A.5) against a per-point, per-kernel-point loop."""
 
 from __future__ import annotations
 

@@ -13,7 +13,7 @@ def sq(a: list[float], b: list[float]) -> float:
 
 
 def loss_by_loops(q, pos, neg, other, m1, m2, positive):
-    """BASELINES.md §3.3 for one query, with Python loops."""
+    """docs/paper.md K3.3 for one query, with Python loops."""
     d_pos = [sq(q, p) for p in pos]
     dp = max(d_pos) if positive == "hardest" else min(d_pos)
     first = max(max(m1 + dp - sq(q, n), 0.0) for n in neg)

@@ -16,20 +16,9 @@ from cgisnet.io.config import config_from_dict, config_to_dict
 from cgisnet.io.errors import ConfigError, FormatError, InputError
 from cgisnet.io.manifest import Manifest
 from cgisnet.losses.quadruplet_squared import lazy_quadruplet_squared_loss
-from cgisnet.models.checkpoint import load_checkpoint, save_checkpoint
-from cgisnet.models.dh3d import (
-    DH3D_KIND,
-    IndoorDH3DConfig,
-    IndoorDH3DDescriber,
-    build_indoor_dh3d,
-    dh3d_checkpoint_fields,
-    dh3d_points,
-    indoor_dh3d_describer,
-)
-from cgisnet.retrieval.describe import describe_keyframes
-from cgisnet.train.place_data import open_place_data
-from cgisnet.train.point_baseline import train_point_baseline
-from cgisnet.train.presets_dh3d import (
+from cgisnet.methods.dh3d.describer import IndoorDH3DDescriber, dh3d_points
+from cgisnet.methods.dh3d.network import DH3D_KIND, DH3D_NAME, IndoorDH3DConfig, build_indoor_dh3d
+from cgisnet.methods.dh3d.presets import (
     INDOOR_DH3D_METHOD,
     PRESETS,
     DH3DAugmentConfig,
@@ -37,6 +26,11 @@ from cgisnet.train.presets_dh3d import (
     augment_points,
     prepare_dh3d,
 )
+from cgisnet.methods.point.describer import point_checkpoint_fields
+from cgisnet.methods.point.task import train_point_baseline
+from cgisnet.models.checkpoint import load_checkpoint, save_checkpoint
+from cgisnet.retrieval.describe import describe_keyframes
+from cgisnet.train.tuple_data import open_training_data
 
 TINY = PRESETS["tiny"].model.network
 """256 points, FPS 32, 16-d features, 4 clusters, 16-d output."""
@@ -146,13 +140,13 @@ def test_describer_is_batch_and_order_independent() -> None:
 def test_checkpoint_round_trip_and_faults(tmp_path) -> None:
     net = build_indoor_dh3d(TINY, seed=2)
     path = save_checkpoint(tmp_path / "dh3d.pt", {
-        **dh3d_checkpoint_fields(net, "a test", {"epochs": 0}), "epoch": 0})  # fmt: skip
+        **point_checkpoint_fields(DH3D_KIND, net, net.cfg, DH3D_NAME, "a test", {"epochs": 0}), "epoch": 0})  # fmt: skip
     state = load_checkpoint(path)
-    describer = indoor_dh3d_describer(state, path)
+    describer = INDOOR_DH3D_METHOD.load(state, path)
     clouds = [random_cloud(200, 3), random_cloud(300, 4)]
     expected = IndoorDH3DDescriber(net).describe(clouds, ["x", "y"])
     assert np.array_equal(describer.describe(clouds, ["x", "y"]), expected)
-    from cgisnet.retrieval.describer import load_describer  # `--method RUN/best.pt`, by kind
+    from cgisnet.methods.registry import load_describer
 
     assert np.array_equal(load_describer(path, device="cpu").describe(clouds, ["x", "y"]), expected)
     cfg = describer.config()
@@ -167,7 +161,7 @@ def test_checkpoint_round_trip_and_faults(tmp_path) -> None:
     }
     for field, bad in faults.items():
         with pytest.raises(FormatError, match=field):
-            indoor_dh3d_describer(bad, path)
+            INDOOR_DH3D_METHOD.load(bad, path)
     data = bytearray(path.read_bytes())
     middle = len(data) // 2
     data[middle : middle + 64] = bytes(64)  # zeroes inside a weight tensor
@@ -235,7 +229,7 @@ def build(trainable_build):
 
 def fixed_tuple_loss(net, build, cfg) -> float:
     """The training objective (train-mode BatchNorm, no augmentation) on epoch 1's tuples."""
-    data = open_place_data(build, cfg.training)
+    data = open_training_data(build, cfg.training)
     p, n = cfg.training.tuples.num_positives, cfg.training.tuples.num_negatives
     losses = []
     net.train()
@@ -257,7 +251,7 @@ def test_smoke_training_loss_goes_down_and_checkpoint_describes(build, tmp_path)
     assert [r["epoch"] for r in records] == [0, 1, 2, 3] and "val_recall_at_1" in records[0]
     assert all(np.isfinite(r["loss"]) for r in records[1:])
     state = load_checkpoint(tmp_path / "last.pt")
-    describer = indoor_dh3d_describer(state, tmp_path / "last.pt")
+    describer = INDOOR_DH3D_METHOD.load(state, tmp_path / "last.pt")
     untrained = build_indoor_dh3d(TINY, seed=cfg.loop.seed)
     before = fixed_tuple_loss(untrained, build, cfg)
     after = fixed_tuple_loss(describer.net, build, cfg)

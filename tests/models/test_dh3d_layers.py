@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from cgisnet.models.dh3d_layers import (
+from cgisnet.methods.dh3d.layers import (
     ConvPointSet,
     FlexConv,
     SEBlock,

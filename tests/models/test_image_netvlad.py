@@ -13,26 +13,28 @@ import torch.nn.functional as F
 
 from cgisnet.io.config import config_from_dict
 from cgisnet.io.errors import ConfigError, FormatError
-from cgisnet.models.checkpoint import load_checkpoint, save_checkpoint
-from cgisnet.models.describer import IMAGE_NETVLAD_KIND
-from cgisnet.models.image_netvlad import (
-    ImageNetVLAD,
-    ImageNetVLADConfig,
+from cgisnet.methods.netvlad.describer import (
+    IMAGE_NETVLAD_KIND,
     ImageNetVLADDescriber,
-    ImageNetVLADHead,
-    ImageNetVLADNet,
     image_netvlad_checkpoint_fields,
     image_netvlad_describer,
+)
+from cgisnet.methods.netvlad.network import (
+    ImageNetVLAD,
+    ImageNetVLADConfig,
+    ImageNetVLADHead,
+    ImageNetVLADNet,
     soft_assignment,
 )
-from cgisnet.models.vgg16 import (
+from cgisnet.methods.netvlad.vgg16 import (
     HED_MEAN_BGR,
     VGG16Trunk,
     hed_preprocess,
     hed_weights_path,
     load_hed_vgg16_weights,
 )
-from cgisnet.retrieval.describer import load_describer
+from cgisnet.methods.registry import load_describer
+from cgisnet.models.checkpoint import load_checkpoint, save_checkpoint
 
 SMALL = ImageNetVLADConfig(image_size=32, num_clusters=4, reduction_dim=16, trunk_weights="none")
 

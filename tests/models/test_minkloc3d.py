@@ -16,18 +16,18 @@ pytest.importorskip("spconv")
 
 from cgisnet.io.cloud import Cloud
 from cgisnet.io.errors import ConfigError, FormatError
-from cgisnet.models import spconv_cpu
-from cgisnet.models.checkpoint import load_checkpoint, save_checkpoint
-from cgisnet.models.minkloc3d import (
+from cgisnet.methods.minkloc3d import spconv_cpu
+from cgisnet.methods.minkloc3d.describer import (
     MINKLOC3D_KIND,
     MinkLoc3DConfig,
     MinkLoc3DDescriber,
     build_minkloc3d,
     fixed_points,
-    minkloc3d_checkpoint_fields,
-    minkloc3d_describer,
 )
-from cgisnet.models.minkloc3d_net import BasicBlock, gem_pool, quantise_batch
+from cgisnet.methods.minkloc3d.network import BasicBlock, gem_pool, quantise_batch
+from cgisnet.methods.minkloc3d.presets import MINKLOC3D_METHOD
+from cgisnet.methods.point.describer import point_checkpoint_fields
+from cgisnet.models.checkpoint import load_checkpoint, save_checkpoint
 
 SMALL = MinkLoc3DConfig(quantization_m=0.25, planes=(4, 8, 8), feature_size=8, output_dim=8,
                         num_points=128, reads="clouds")  # fmt: skip
@@ -176,11 +176,10 @@ def test_fixed_points_rule():
 def test_checkpoint_round_trip_and_damaged_checkpoints(tmp_path):
     net = trained_like(build_minkloc3d(SMALL, seed=4))
     settings = {"epochs": 2}
-    path = save_checkpoint(tmp_path / "m.pt", minkloc3d_checkpoint_fields(
-        net, "MinkLoc3D (test)", "trained on nothing", settings))  # fmt: skip
+    path = save_checkpoint(tmp_path / "m.pt", point_checkpoint_fields(MINKLOC3D_KIND, net, net.cfg, "MinkLoc3D (test)", "trained on nothing", settings))  # fmt: skip
     state = load_checkpoint(path)
     assert state["kind"] == MINKLOC3D_KIND
-    back = minkloc3d_describer(state, path)
+    back = MINKLOC3D_METHOD.load(state, path)
     clouds = [make_cloud(100, 0), make_cloud(200, 1)]
     np.testing.assert_array_equal(back.describe(clouds, ["x/1", "x/2"]),
                                   MinkLoc3DDescriber(net).describe(clouds, ["x/1", "x/2"]))  # fmt: skip
@@ -197,19 +196,19 @@ def test_checkpoint_round_trip_and_damaged_checkpoints(tmp_path):
     for field, value in (("kind", "cgisnet.other/1"), ("model_config", {"planes": "wide"}),
                          ("model", {"conv0.weight": torch.zeros(1)})):  # fmt: skip
         with pytest.raises(FormatError, match=field):
-            minkloc3d_describer({**state, field: value}, path)
+            MINKLOC3D_METHOD.load({**state, field: value}, path)
     with pytest.raises(FormatError, match="settings"):
-        minkloc3d_describer({k: v for k, v in state.items() if k != "settings"}, path)
+        MINKLOC3D_METHOD.load({k: v for k, v in state.items() if k != "settings"}, path)
 
 
 def test_load_describer_dispatches_the_kind(tmp_path):
-    from cgisnet.models.describer import BASELINE_CHECKPOINTS
-    from cgisnet.retrieval.describer import load_describer
+    from cgisnet.methods.registry import load_describer, method_of_kind
 
-    entry = ("cgisnet.models.minkloc3d", "minkloc3d_describer")
-    assert BASELINE_CHECKPOINTS[MINKLOC3D_KIND] == entry
+    assert method_of_kind(MINKLOC3D_KIND, "m.pt").name == "minkloc3d"
     net = trained_like(build_minkloc3d(SMALL, seed=5))
-    path = save_checkpoint(tmp_path / "m.pt", minkloc3d_checkpoint_fields(net, "M", "p", {}))
+    path = save_checkpoint(
+        tmp_path / "m.pt", point_checkpoint_fields(MINKLOC3D_KIND, net, net.cfg, "M", "p", {})
+    )
     describer = load_describer(path, "cpu")
     assert isinstance(describer, MinkLoc3DDescriber) and describer.dim == 8
 

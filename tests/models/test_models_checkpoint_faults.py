@@ -14,19 +14,18 @@ import torch
 
 from cgisnet.data.inputs import InputConfig, InputPipeline
 from cgisnet.io.errors import FormatError, MissingInputError
+from cgisnet.methods.cgisnet.checkpoint import load_cgisnet, place_checkpoint_fields
+from cgisnet.methods.cgisnet.network import CGiSNet, make_head
+from cgisnet.methods.cgisnet.place_head import PlaceHeadConfig
 from cgisnet.models import KPFCNN, preset
-from cgisnet.models.cgisnet import CGiSNet, make_head
 from cgisnet.models.checkpoint import (
     CHECKPOINT_FORMAT,
     config_dict,
-    load_cgisnet,
     load_checkpoint,
     load_kpfcnn,
-    place_checkpoint_fields,
     save_checkpoint,
     state_digest,
 )
-from cgisnet.models.place_head import PlaceHeadConfig
 
 KPCONV = preset("small", neighbor_limits=(12, 12, 12, 12, 12))
 LOADERS = {"load_checkpoint": load_checkpoint, "load_kpfcnn": load_kpfcnn,

@@ -1,4 +1,4 @@
-"""KPConvConfig presets: the paper's blocks, widths, radii and parameter count (SPEC A.1–A.3)."""
+"""KPConvConfig presets: the paper's blocks, widths, radii and parameter count (docs/paper.md A.1–A.3)."""
 
 from __future__ import annotations
 
@@ -53,7 +53,7 @@ def test_paper_encoder_blocks_and_widths():
     assert bn.momentum == pytest.approx(0.02)
     total = sum(p.numel() for p in net.parameters())
     encoder = sum(p.numel() for p in net.encoder.parameters())
-    assert total == pytest.approx(6.84e6, rel=0.005)  # SPEC A.3's hand count
+    assert total == pytest.approx(6.84e6, rel=0.005)  # docs/paper.md A.3's hand count
     assert encoder == pytest.approx(5.79e6, rel=0.005)
 
 

@@ -9,11 +9,12 @@ import torch
 from cgisnet.data.inputs import InputConfig, InputPipeline
 from cgisnet.io.cloud import Cloud
 from cgisnet.io.errors import FormatError
+from cgisnet.methods.cgisnet.checkpoint import place_checkpoint_fields
+from cgisnet.methods.cgisnet.describer import PlaceDescriber, load_place_describer
+from cgisnet.methods.cgisnet.network import CGiSNet, make_head
+from cgisnet.methods.cgisnet.place_head import PlaceHeadConfig
 from cgisnet.models import KPFCNN, preset
-from cgisnet.models.cgisnet import CGiSNet, make_head
-from cgisnet.models.checkpoint import place_checkpoint_fields, save_checkpoint
-from cgisnet.models.describer import PlaceDescriber, load_place_describer
-from cgisnet.models.place_head import PlaceHeadConfig
+from cgisnet.models.checkpoint import save_checkpoint
 from cgisnet.retrieval.describer import Describer
 
 
@@ -135,20 +136,28 @@ def test_mismatched_inputs_are_refused():
         PlaceHeadConfig(levels=(0, 7)).with_level_dims(kpfcnn.encoder.level_dims)
 
 
-def test_every_baseline_checkpoint_kind_points_at_its_module():
-    """`load_model_describer` dispatches on a checkpoint's kind: each registered kind must be the
-    one its module writes, and the named loader must exist."""
-    import importlib
-
-    from cgisnet.models.describer import BASELINE_CHECKPOINTS
+def test_every_checkpoint_kind_names_one_method_and_is_the_kind_its_module_writes():
+    """`load_describer` dispatches on a checkpoint's kind through the registry: every kind a
+    module writes is registered once, by the method whose module writes it."""
+    from cgisnet.methods.cgisnet.checkpoint import PLACE_CHECKPOINT_KIND
+    from cgisnet.methods.dh3d.network import DH3D_KIND
+    from cgisnet.methods.minkloc3d.describer import MINKLOC3D_KIND
+    from cgisnet.methods.netvlad.describer import IMAGE_NETVLAD_KIND
+    from cgisnet.methods.pointnetvlad.network import POINTNETVLAD_KIND
+    from cgisnet.methods.registry import METHODS, method_of_kind
+    from cgisnet.methods.sift_bow.files import FORMAT
 
     written = {
-        "cgisnet.models.image_netvlad": "IMAGE_NETVLAD_KIND",
-        "cgisnet.models.pointnetvlad": "POINTNETVLAD_KIND",
-        "cgisnet.models.dh3d": "DH3D_KIND",
-        "cgisnet.models.minkloc3d": "MINKLOC3D_KIND",
+        PLACE_CHECKPOINT_KIND: "cgisnet",
+        IMAGE_NETVLAD_KIND: "netvlad",
+        POINTNETVLAD_KIND: "pointnetvlad",
+        DH3D_KIND: "dh3d",
+        MINKLOC3D_KIND: "minkloc3d",
+        FORMAT: "sift_bow",
     }
-    for kind, (module_name, function) in BASELINE_CHECKPOINTS.items():
-        module = importlib.import_module(module_name)
-        assert callable(getattr(module, function))
-        assert getattr(module, written[module_name]) == kind
+    kinds = [k for m in METHODS.values() for k in m.kinds]
+    assert sorted(kinds) == sorted(written)  # each kind once
+    for kind, name in written.items():
+        assert method_of_kind(kind, "x.pt").name == name
+    with pytest.raises(FormatError, match="kind"):
+        method_of_kind("cgisnet.other/1", "x.pt")

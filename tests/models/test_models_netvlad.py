@@ -7,12 +7,12 @@ import math
 import pytest
 import torch
 
+from cgisnet.methods.cgisnet.place_head import PlaceHead, PlaceHeadConfig
 from cgisnet.models.netvlad import NetVLAD
-from cgisnet.models.place_head import PlaceHead, PlaceHeadConfig
 
 
 def vlad_by_loops(net: NetVLAD, x: torch.Tensor) -> torch.Tensor:
-    """SPEC C.3 literally, one cloud, with Python loops over clusters and dimensions."""
+    """docs/paper.md C.3 literally, one cloud, with Python loops over clusters and dimensions."""
     w, b = net.assignment.weight, net.assignment.bias
     n, d = x.shape
     k = net.num_clusters

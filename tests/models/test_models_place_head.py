@@ -6,9 +6,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from cgisnet.methods.cgisnet.place_head import PlaceHead, PlaceHeadConfig
 from cgisnet.models import netvlad as netvlad_module
 from cgisnet.models.netvlad import NetVLAD
-from cgisnet.models.place_head import PlaceHead, PlaceHeadConfig
 
 PAPER_DIMS = (64, 128, 256, 512, 1024)
 

@@ -1,4 +1,4 @@
-"""NetVLADLoupe and context gating against BASELINES.md §3.2 written as plain loops."""
+"""NetVLADLoupe and context gating against docs/paper.md K3.2 written as plain loops."""
 
 from __future__ import annotations
 

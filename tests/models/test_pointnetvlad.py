@@ -10,18 +10,18 @@ import torch
 
 from cgisnet.io.cloud import Cloud
 from cgisnet.io.errors import FormatError, InputError
-from cgisnet.models.checkpoint import load_checkpoint, save_checkpoint
-from cgisnet.models.pointnetvlad import (
+from cgisnet.methods.point.describer import point_checkpoint_fields
+from cgisnet.methods.pointnetvlad.network import (
     POINTNETVLAD_KIND,
     STN,
     PointNetVLADConfig,
     PointNetVLADDescriber,
     build_pointnetvlad,
     max_over_points,
-    pointnetvlad_checkpoint_fields,
-    pointnetvlad_describer,
     prepare_points,
 )
+from cgisnet.methods.pointnetvlad.presets import POINTNETVLAD_METHOD
+from cgisnet.models.checkpoint import load_checkpoint, save_checkpoint
 
 SMALL = PointNetVLADConfig(num_points=32, feature_dim=16, cluster_size=4, output_dim=8)
 
@@ -65,7 +65,7 @@ def linear_by_loop(layer: torch.nn.Linear, v: torch.Tensor) -> torch.Tensor:
 
 
 def stn_by_loops(stn: STN, x: torch.Tensor) -> torch.Tensor:
-    """BASELINES.md §3.2 STN3d for one cloud (N, C): per point MLP, max over points, FCs."""
+    """docs/paper.md K3.2 STN3d for one cloud (N, C): per point MLP, max over points, FCs."""
     per_point = []
     for i in range(x.shape[0]):
         h = x[i].double()
@@ -165,16 +165,18 @@ def test_descriptor_is_invariant_to_point_order_and_batching():
 
 def test_checkpoint_round_trip_and_config(tmp_path):
     net = trained_like(build_pointnetvlad(SMALL, seed=3))
-    fields = pointnetvlad_checkpoint_fields(net, "PNV test", "trained on nothing", {"lr": 1e-5})
+    fields = point_checkpoint_fields(
+        POINTNETVLAD_KIND, net, net.cfg, "PNV test", "trained on nothing", {"lr": 1e-5}
+    )
     assert fields["kind"] == POINTNETVLAD_KIND
     path = save_checkpoint(tmp_path / "pnv.pt", fields)
-    loaded = pointnetvlad_describer(load_checkpoint(path), path)
+    loaded = POINTNETVLAD_METHOD.load(load_checkpoint(path), path)
     clouds, keys = [make_cloud(50, 10), make_cloud(20, 11)], ["x/1", "x/2"]
     np.testing.assert_array_equal(
         loaded.describe(clouds, keys), PointNetVLADDescriber(net).describe(clouds, keys)
     )
     # `--method RUN/best.pt` finds it by its kind
-    from cgisnet.retrieval.describer import load_describer
+    from cgisnet.methods.registry import load_describer
 
     by_method = load_describer(path, device="cpu")
     np.testing.assert_array_equal(by_method.describe(clouds, keys), loaded.describe(clouds, keys))
@@ -186,7 +188,7 @@ def test_checkpoint_round_trip_and_config(tmp_path):
 
 def test_broken_checkpoints_are_format_errors(tmp_path):
     net = build_pointnetvlad(SMALL, seed=4)
-    good = pointnetvlad_checkpoint_fields(net, "PNV", "p", {})
+    good = point_checkpoint_fields(POINTNETVLAD_KIND, net, net.cfg, "PNV", "p", {})
     path = save_checkpoint(tmp_path / "good.pt", good)
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0xFF  # a flipped byte inside the weights
@@ -204,7 +206,7 @@ def test_broken_checkpoints_are_format_errors(tmp_path):
     cases["model "] = {**state, "model": other}  # weights of another shape
     for field, broken in cases.items():
         with pytest.raises(FormatError, match=field.strip()):
-            pointnetvlad_describer(broken, tmp_path / "broken.pt")
+            POINTNETVLAD_METHOD.load(broken, tmp_path / "broken.pt")
 
 
 def test_config_is_validated():

@@ -9,7 +9,7 @@ import torch.nn.functional as F
 
 pytest.importorskip("spconv")
 
-from cgisnet.models.spconv_cpu import ensure_spconv_cpu_backward, import_spconv
+from cgisnet.methods.minkloc3d.spconv_cpu import ensure_spconv_cpu_backward, import_spconv
 
 SHAPE = (6, 6, 6)
 BATCH, CIN, COUT = 2, 3, 4

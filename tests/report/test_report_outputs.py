@@ -8,10 +8,10 @@ import numpy as np
 from PIL import Image
 
 from cgisnet.cli import main
-from cgisnet.report.cli import pick_pairs
 from cgisnet.report.figures import cloud_raster, top1_figure, view_coordinates
 from cgisnet.report.html import write_query_page
 from cgisnet.report.plots import plot_recall_at_k, recall_curve
+from cgisnet.report.write import pick_pairs
 from cgisnet.retrieval.results import read_results
 
 
@@ -86,7 +86,7 @@ def test_html_lists_every_query_failures_first(evaluated, tmp_path):
 def test_report_command(evaluated, tmp_path):
     paths, _root = evaluated
     out = tmp_path / "report"
-    args = ["report", *map(str, paths), "--out", str(out), "--thumbnail-limit", "2"]
+    args = ["report", *map(str, paths), "--out", str(out), "--set", "thumbnail_limit=2"]
     assert main(args) == 0
     md = (out / "report.md").read_text()
     assert "61.12" in md and "cgisnet_no_colour" in md
@@ -101,7 +101,8 @@ def test_report_without_clouds_still_writes_tables(evaluated, tmp_path):
     paths, _ = evaluated
     out = tmp_path / "report"
     assert (
-        main(["report", str(paths[0]), "--out", str(out), "--data-root", str(tmp_path / "x")]) == 0
+        main(["report", str(paths[0]), "--out", str(out), "--set", f"data_root={tmp_path / 'x'}"])
+        == 0
     )
     assert (out / "report.md").is_file() and is_png(out / "recall_at_k.png")
     assert not (out / "cgisnet_tiny_test" / "top1.png").exists()

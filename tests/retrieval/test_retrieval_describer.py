@@ -5,15 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cgisnet.baselines import HistogramDescriptor, RandomDescriptor
 from cgisnet.io.errors import FormatError, InputError, MissingInputError
-from cgisnet.retrieval.describer import (
-    Describer,
-    check_descriptors,
-    describer_input,
-    is_checkpoint_spec,
-    load_describer,
-)
+from cgisnet.methods.histogram import HistogramDescriptor
+from cgisnet.methods.random import RandomDescriptor
+from cgisnet.methods.registry import is_checkpoint_spec, load_describer
+from cgisnet.retrieval.describer import Describer, check_descriptors, describer_input
 
 
 def test_builtin_methods_follow_the_contract():

@@ -8,10 +8,11 @@ import shutil
 import numpy as np
 import pytest
 
-from cgisnet.baselines import HistogramDescriptor, RandomDescriptor
 from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.errors import FormatError, InputError, MissingInputError
 from cgisnet.io.manifest import Manifest
+from cgisnet.methods.histogram import HistogramDescriptor
+from cgisnet.methods.random import RandomDescriptor
 from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.retrieval.extract import aligned_to, extract_split, load_descriptors, save_descriptors
 

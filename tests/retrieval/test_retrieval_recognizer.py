@@ -7,13 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cgisnet.baselines import HistogramDescriptor, RandomConfig, RandomDescriptor
 from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.manifest import Manifest
+from cgisnet.methods.histogram import HistogramDescriptor
+from cgisnet.methods.random import RandomConfig, RandomDescriptor
+from cgisnet.query.recognizer import Match, PlaceRecognizer
 from cgisnet.retrieval.database import PlaceDatabase
 from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.retrieval.extract import database_records
-from cgisnet.retrieval.recognizer import Match, PlaceRecognizer
 
 
 @pytest.fixture(scope="module")

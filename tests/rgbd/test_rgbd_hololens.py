@@ -20,10 +20,8 @@ FRAME_STEP = 4  # 94 of the 373 frames, to keep the test fast
 @pytest.fixture(scope="module")
 def imported(hololens_office, tmp_path_factory):
     out = tmp_path_factory.mktemp("hololens")
-    config = ImportConfig(
-        frame_step=FRAME_STEP, progress=False, fusion=FusionConfig(pixel_stride=2)
-    )
-    summary = import_rgbd(hololens_office, out, config)
+    config = ImportConfig(frame_step=FRAME_STEP, fusion=FusionConfig(pixel_stride=2))
+    summary = import_rgbd(hololens_office, out, config, progress=False)
     return summary, scannet.Scan(summary.scan_dir)
 
 
@@ -106,6 +104,7 @@ def test_rerun_is_a_no_op(imported, hololens_office):
     again = import_rgbd(
         hololens_office,
         summary.scan_dir.parent,
-        ImportConfig(frame_step=FRAME_STEP, progress=False),
+        ImportConfig(frame_step=FRAME_STEP),
+        progress=False,
     )
     assert again.already_done and again.fused_points == summary.fused_points

@@ -13,7 +13,7 @@ from PIL import Image
 from cgisnet import scannet
 from cgisnet.rgbd import FusionConfig, ImportConfig, import_rgbd
 
-QUIET = {"progress": False}
+QUIET = {"progress": False}  # import_rgbd keyword
 
 
 def jpeg_round_trip(rgb: np.ndarray, quality: int) -> np.ndarray:
@@ -58,7 +58,7 @@ def names_of(box_sequence, names):
 
 def test_import_images_depth_poses_copies_jpeg(tmp_path, box_sequence):
     src = box_sequence.write_images_depth_poses(tmp_path / "office")
-    summary = import_rgbd(src, tmp_path / "out", ImportConfig(**QUIET))
+    summary = import_rgbd(src, tmp_path / "out", ImportConfig(), **QUIET)
     scan_dir = tmp_path / "out" / "office_00"
     assert summary.scan_dir == scan_dir and summary.frames_imported == 6
     names = [f"{3 + 2 * k:05d}" for k in range(6)]
@@ -82,7 +82,7 @@ def test_import_images_depth_poses_copies_jpeg(tmp_path, box_sequence):
 
 def test_import_png_colour_is_encoded(tmp_path, box_sequence):
     src = box_sequence.write_images_depth_poses(tmp_path / "office", colour_format="PNG")
-    import_rgbd(src, tmp_path / "out", ImportConfig(scan_id="scene0007_00", **QUIET))
+    import_rgbd(src, tmp_path / "out", ImportConfig(scan_id="scene0007_00"), **QUIET)
     names = [f"{3 + 2 * k:05d}" for k in range(6)]
     scan, record = check_scan(
         tmp_path / "out" / "scene0007_00", box_sequence, names_of(box_sequence, names), False
@@ -93,7 +93,7 @@ def test_import_png_colour_is_encoded(tmp_path, box_sequence):
 
 def test_import_7scenes_with_default_intrinsics(tmp_path, box_sequence):
     src = box_sequence.write_7scenes(tmp_path / "chess")
-    summary = import_rgbd(src, tmp_path / "out", ImportConfig(**QUIET))
+    summary = import_rgbd(src, tmp_path / "out", ImportConfig(), **QUIET)
     names = [f"seq-01/frame-{i:06d}" for i in range(3)] + [
         f"seq-02/frame-{i:06d}" for i in range(3)
     ]
@@ -112,7 +112,7 @@ def test_import_tum(tmp_path, box_sequence):
     # The synthetic camera is not Freiburg 1's, so its intrinsics are given — for 640 x 480, the
     # importer rescales them to the 64 x 48 images.
     given = (585.0, 585.0, 320.0, 240.0, 640, 480)
-    summary = import_rgbd(src, tmp_path / "out", ImportConfig(intrinsics=given, **QUIET))
+    summary = import_rgbd(src, tmp_path / "out", ImportConfig(intrinsics=given), **QUIET)
     assert scannet.Scan(summary.scan_dir).depth_intrinsics == box_sequence.intr
     assert summary.frames_imported == 6
     assert summary.skipped_by_reason == {"no depth match": 1}
@@ -124,7 +124,7 @@ def test_import_tum(tmp_path, box_sequence):
 def test_import_scannet_export_with_larger_colour(tmp_path, box_sequence):
     src = box_sequence.write_scannet_export(tmp_path / "scene0001_00", color_scale=2)
     scannet.write_matrix_txt(src / "pose" / "2.txt", np.full((4, 4), -np.inf))  # lost tracking
-    summary = import_rgbd(src, tmp_path / "out", ImportConfig(**QUIET))
+    summary = import_rgbd(src, tmp_path / "out", ImportConfig(), **QUIET)
     assert summary.scan_dir.name == "scene0001_00"  # a ScanNet name is kept as it is
     assert summary.skipped_by_reason == {"invalid pose": 1}
     kept = [0, 1, 3, 4, 5]
@@ -144,7 +144,7 @@ def test_fused_colours_follow_the_walls(tmp_path, box_sequence, layout):
         src = box_sequence.write_scannet_export(tmp_path / "scene0002_00", color_scale=2)
     else:
         src = box_sequence.write_images_depth_poses(tmp_path / "office", colour_format="PNG")
-    summary = import_rgbd(src, tmp_path / "out", ImportConfig(**QUIET))
+    summary = import_rgbd(src, tmp_path / "out", ImportConfig(), **QUIET)
     recon = scannet.Scan(summary.scan_dir).reconstruction()
     base, unambiguous = box_sequence.wall_colour(recon.xyz.astype(np.float64), corner_m=0.05)
     assert unambiguous.mean() > 0.8
@@ -168,7 +168,7 @@ def test_fusion_parameters_are_used(tmp_path, box_sequence):
     # Tiny images: a pixel covers ~3 cm at 2 m, so voxels from 5 cm up are dense.
     def run(out, **fusion):
         return import_rgbd(
-            src, tmp_path / out, ImportConfig(fusion=FusionConfig(**fusion), **QUIET)
+            src, tmp_path / out, ImportConfig(fusion=FusionConfig(**fusion)), **QUIET
         )
 
     fine, coarse = run("a", voxel_m=0.05), run("b", voxel_m=0.1, coarse_voxel_m=0.2)
@@ -178,6 +178,6 @@ def test_fusion_parameters_are_used(tmp_path, box_sequence):
     loose = run("c", min_views=1)
     xyz = scannet.Scan(loose.scan_dir).reconstruction().xyz.astype(np.float64)
     assert (~box_sequence.on_wall(xyz, tol_m=0.03)).sum() == 2
-    stepped = import_rgbd(src, tmp_path / "d", ImportConfig(frame_step=2, **QUIET))
+    stepped = import_rgbd(src, tmp_path / "d", ImportConfig(frame_step=2), **QUIET)
     record = json.loads((stepped.scan_dir / "import.json").read_text())
     assert [f["source"] for f in record["frames"]] == ["00003", "00007", "00011"]

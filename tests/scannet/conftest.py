@@ -78,7 +78,7 @@ def write_hand_sens(
     color_override: dict[int, bytes] | None = None,
     version: int = 4,
 ) -> SensLayout:
-    """A version-4 .sens written field by field with struct.pack (SPEC Appendix layout)."""
+    """A version-4 .sens written field by field with struct.pack (docs/paper.md Appendix layout)."""
     layout = SensLayout(path)
     with open(path, "wb") as f:
         f.write(struct.pack("<I", version))

@@ -10,8 +10,8 @@ from PIL import Image
 from cgisnet.io.jsonio import read_json
 from cgisnet.io.manifest import Manifest
 from cgisnet.scannetpr import BuildConfig, run_build
-from cgisnet.scannetpr.cli import format_summary
 from cgisnet.scannetpr.frames import SKIP_CORRUPT_FRAME, SKIP_INVALID_POSE
+from cgisnet.scannetpr.summary import format_summary
 
 SCAN = "scene0201_00"
 CFG = BuildConfig(segmentation_frames=False, frame_step=1)

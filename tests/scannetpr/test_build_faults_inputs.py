@@ -12,7 +12,7 @@ from cgisnet.io.errors import CgisnetError
 from cgisnet.io.jsonio import read_json
 from cgisnet.io.manifest import Manifest
 from cgisnet.scannetpr import BuildConfig, run_build
-from cgisnet.scannetpr.cli import format_summary
+from cgisnet.scannetpr.summary import format_summary
 
 SCAN = "scene0200_00"
 CFG = BuildConfig(segmentation_frames=False)
@@ -93,11 +93,11 @@ def test_fewer_than_one_worker_is_refused(scan, tmp_path, workers):
 
 
 def test_an_existing_file_as_out_is_a_one_line_error(scan, tmp_path, capsys):
-    from cgisnet.scannetpr.__main__ import main  # `cgisnet build` without importing torch
+    from cgisnet.cli import main
 
     out = tmp_path / "out.txt"
     out.write_text("not a folder")
-    assert main(["--scans", str(scan), "--out", str(out), "--no-progress"]) == 1
+    assert main(["build", "--scans", str(scan), "--out", str(out), "--no-progress"]) == 1
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1, lines
     assert lines[0].startswith("cgisnet build: error:") and str(out) in lines[0]

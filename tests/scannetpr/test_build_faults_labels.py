@@ -11,7 +11,7 @@ import pytest
 from cgisnet.io.jsonio import read_json
 from cgisnet.io.manifest import Manifest
 from cgisnet.scannetpr import BuildConfig, run_build
-from cgisnet.scannetpr.cli import format_summary
+from cgisnet.scannetpr.summary import format_summary
 
 SCAN = "scene0100_00"
 

@@ -18,7 +18,7 @@ from cgisnet.io.manifest import Manifest
 from cgisnet.scannetpr import BuildConfig, run_build
 from cgisnet.scannetpr.lock import BuildLock
 
-CLI = [sys.executable, "-m", "cgisnet.cli", "build"]
+CLI = [sys.executable, "-m", "cgisnet", "build"]
 
 
 def _first_cloud(out: Path) -> bool:
@@ -63,12 +63,12 @@ def test_a_second_build_of_the_same_folder_is_refused_naming_it_and_the_holder(
 ):
     """The holder here is this process; flock refuses a second open of the lock file all the same,
     as it would a second `cgisnet build` process."""
-    from cgisnet.scannetpr.__main__ import main  # `cgisnet build` without importing torch
+    from cgisnet.cli import main
 
     out = tmp_path / "out"
     out.mkdir()
     with BuildLock(out):
-        code = main(["--scans", str(mini_world), "--out", str(out), "--no-progress"])
+        code = main(["build", "--scans", str(mini_world), "--out", str(out), "--no-progress"])
         with pytest.raises(OutputExistsError, match=f"pid {os.getpid()}"):
             run_build(mini_world, out, BuildConfig(), progress=False)
     assert code == 1
@@ -85,9 +85,9 @@ def test_a_cloud_damaged_after_its_record_is_rebuilt_before_the_manifest(
     mini_world, tmp_path, monkeypatch
 ):
     """What a stale process writing into the folder did: a record listing a cloud that is gone."""
-    import cgisnet.scannetpr.pipeline as pipeline
+    import cgisnet.scannetpr.scan_runs as scan_runs
 
-    real = pipeline.build_scan
+    real = scan_runs.build_scan
     damaged = []
 
     def build_then_lose_a_cloud(scan_dir, out, *args, **kwargs):
@@ -97,7 +97,7 @@ def test_a_cloud_damaged_after_its_record_is_rebuilt_before_the_manifest(
             damaged[0].unlink()
         return record
 
-    monkeypatch.setattr(pipeline, "build_scan", build_then_lose_a_cloud)
+    monkeypatch.setattr(scan_runs, "build_scan", build_then_lose_a_cloud)
     out = tmp_path / "out"
     report = run_build(_one_scan(mini_world), out, BuildConfig(), progress=False)
     assert report.complete and damaged[0].is_file()

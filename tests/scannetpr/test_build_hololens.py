@@ -14,10 +14,8 @@ def hololens_scans(hololens_office, tmp_path_factory):
     out = tmp_path_factory.mktemp("hololens_scans")
     # Every 3rd frame and a coarser fusion keep the import quick; frame_step 5 below then means
     # every 15th frame of the original sequence, as the official rule.
-    config = rgbd.ImportConfig(
-        frame_step=3, progress=False, fusion=rgbd.FusionConfig(pixel_stride=2)
-    )
-    rgbd.import_rgbd(hololens_office, out, config)
+    config = rgbd.ImportConfig(frame_step=3, fusion=rgbd.FusionConfig(pixel_stride=2))
+    rgbd.import_rgbd(hololens_office, out, config, progress=False)
     return out
 
 

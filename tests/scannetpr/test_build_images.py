@@ -14,18 +14,18 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from cgisnet.io.artifacts import check_scan_record
 from cgisnet.io.cloud import read_cloud_ply, write_cloud_ply
 from cgisnet.io.errors import FormatError, InputError
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.images import read_rgb_image
 from cgisnet.io.jsonio import read_json
 from cgisnet.io.manifest import Manifest
+from cgisnet.io.scan_record import check_scan_record
 from cgisnet.scannet import Scan, SensFrame, SensReader, write_matrix_txt, write_sens
 from cgisnet.scannet.export import colour_file_bytes
 from cgisnet.scannetpr import BuildConfig, run_build
-from cgisnet.scannetpr.cli import format_summary
 from cgisnet.scannetpr.clouds import is_up_to_date
+from cgisnet.scannetpr.summary import format_summary
 
 SCAN = "scene0000_00"
 

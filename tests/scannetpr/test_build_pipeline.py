@@ -9,7 +9,7 @@ import pytest
 
 from cgisnet.io.manifest import Manifest
 from cgisnet.scannetpr import BuildConfig, BuildError, run_build
-from cgisnet.scannetpr.cli import format_summary
+from cgisnet.scannetpr.summary import format_summary
 
 
 @pytest.fixture(scope="module")
@@ -116,13 +116,15 @@ def test_split_selection_and_config_conflicts(mini_world, tmp_path):
 
 
 def test_cli_runs_from_a_saved_config(mini_world, official, tmp_path, capsys):
-    from cgisnet.scannetpr.__main__ import main
+    from cgisnet.cli import main
 
     out, _ = official
     new = tmp_path / "again"
     argv = ["--scans", str(mini_world), "--out", str(new), "--no-progress", "--split", "test"]
-    assert main([*argv, "--config", str(out / "config.json"), "--set", "crop=visible"]) == 0
+    assert (
+        main(["build", *argv, "--config", str(out / "config.json"), "--set", "crop=visible"]) == 0
+    )
     assert Manifest.read(new).doc["config"]["crop"] == "visible"
     assert "test" in capsys.readouterr().out
-    assert main([*argv, "--split-of", "nope=test"]) == 1
+    assert main(["build", *argv, "--split-of", "nope=test"]) == 1
     assert "no scan nope" in capsys.readouterr().err

@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cgisnet.io.artifacts import check_scan_record
 from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.errors import FormatError, InputError
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import read_json
 from cgisnet.io.manifest import Manifest
 from cgisnet.io.ply import read_ply
+from cgisnet.io.scan_record import check_scan_record
 from cgisnet.retrieval.describe import describe_keyframes, read_points_ply
 from cgisnet.scannet import Scan
 from cgisnet.scannetpr import BuildConfig, run_build
@@ -32,9 +32,9 @@ from cgisnet.scannetpr.baseline_clouds import (
     depth_box_points,
     dh3d_points8192,
 )
-from cgisnet.scannetpr.cli import format_summary
 from cgisnet.scannetpr.clouds import is_up_to_date
 from cgisnet.scannetpr.crop import crop_frame
+from cgisnet.scannetpr.summary import format_summary
 
 SCAN = "scene0000_00"
 

@@ -79,13 +79,13 @@ def test_kill_9_half_way_then_rerun_is_byte_identical(mini_world, tmp_path, chec
     args = ["--scans", str(mini_world), "--set", "frame_step=1", "--no-progress"]
     clean = tmp_path / "clean"
     subprocess.run(
-        [sys.executable, "-m", "cgisnet.scannetpr", *args, "--out", str(clean)],
+        [sys.executable, "-m", "cgisnet", "build", *args, "--out", str(clean)],
         check=True,
         capture_output=True,
     )
     killed = tmp_path / "killed"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cgisnet.scannetpr", *args, "--out", str(killed)],
+        [sys.executable, "-m", "cgisnet", "build", *args, "--out", str(killed)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -99,7 +99,7 @@ def test_kill_9_half_way_then_rerun_is_byte_identical(mini_world, tmp_path, chec
     assert proc.returncode == -signal.SIGKILL and 1 <= done_at_kill < 4
     assert not (killed / "manifest.json").exists()
     rerun = subprocess.run(
-        [sys.executable, "-m", "cgisnet.scannetpr", *args, "--out", str(killed)],
+        [sys.executable, "-m", "cgisnet", "build", *args, "--out", str(killed)],
         check=True,
         capture_output=True,
         text=True,
@@ -107,7 +107,7 @@ def test_kill_9_half_way_then_rerun_is_byte_identical(mini_world, tmp_path, chec
     assert f"built {4 - done_at_kill} scan(s)" in rerun.stdout
     assert checks.tree_bytes(killed) == checks.tree_bytes(clean)
     again = subprocess.run(
-        [sys.executable, "-m", "cgisnet.scannetpr", *args, "--out", str(killed)],
+        [sys.executable, "-m", "cgisnet", "build", *args, "--out", str(killed)],
         check=True,
         capture_output=True,
         text=True,

@@ -14,12 +14,13 @@ import pytest
 
 from cgisnet.cli import main as cli_main
 
-CLI = [sys.executable, "-m", "cgisnet.cli", "synth"]
-ARGS = [
-    "--scenes", "1", "--scans-per-scene", "2", "--format", "export", "--depth-size", "32x24",
-    "--color-size", "48x36", "--frames-per-scan", "30", "--frame-skip", "10",
-    "--mesh-spacing", "0.2",
+CLI = [sys.executable, "-m", "cgisnet", "synth"]
+SETS = [
+    "scenes=1", "scans_per_scene=2", "format=export", "depth_width=32", "depth_height=24",
+    "color_width=48", "color_height=36", "frames_per_scan=30", "export_frame_skip=10",
+    "mesh_spacing_m=0.2",
 ]  # fmt: skip
+ARGS = [word for s in SETS for word in ("--set", s)]
 
 
 def _files(root: Path) -> dict[str, bytes]:
@@ -38,7 +39,7 @@ def test_kill_9_leaves_no_worker_and_the_rerun_is_byte_identical(tmp_path, proce
     clean = tmp_path / "clean"
     assert cli_main(["synth", "--out", str(clean), *ARGS]) == 0
     killed = tmp_path / "killed"
-    args = [*CLI, "--out", str(killed), *ARGS, "--workers", "2"]
+    args = [*CLI, "--out", str(killed), *ARGS, "--set", "workers=2"]
     proc = subprocess.Popen(args, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
     workers: set[int] = set()

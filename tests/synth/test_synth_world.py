@@ -116,11 +116,10 @@ def test_rerun_leaves_every_file_untouched(tmp_path):
 
 def test_cli_generates_a_world(tmp_path):
     out = tmp_path / "w"
-    rc = cli_main([
-        "synth", "--out", str(out), "--scenes", "1", "--scans-per-scene", "1", "--seed", "3",
-        "--depth-size", "40x30", "--color-size", "48x36", "--frames-per-scan", "40",
-        "--frame-skip", "20", "--mesh-spacing", "0.1", "--format", "both",
-    ])  # fmt: skip
+    sets = ["scenes=1", "scans_per_scene=1", "seed=3", "depth_width=40", "depth_height=30",
+            "color_width=48", "color_height=36", "frames_per_scan=40", "export_frame_skip=20",
+            "mesh_spacing_m=0.1", "format=both"]  # fmt: skip
+    rc = cli_main(["synth", "--out", str(out), *(w for s in sets for w in ("--set", s))])
     assert rc == 0
     scan = ScanNetRoot(out).scan("scene0000_00")
     assert scan.frame_ids() == [0, 20] and scan.sens_path.is_file()
@@ -129,12 +128,11 @@ def test_cli_generates_a_world(tmp_path):
     assert world["seed"] == 3 and world["config"]["format"] == "both"
 
 
-def test_cli_rejects_bad_sizes(tmp_path, capsys):
-    with pytest.raises(SystemExit):
-        cli_main(["synth", "--out", str(tmp_path), "--depth-size", "40by30"])
-    assert "320x240" in capsys.readouterr().err
-    assert cli_main(["synth", "--out", str(tmp_path), "--scenes", "0"]) == 1
-    assert "cgisnet synth: error: need scenes >= 1" in capsys.readouterr().err
+def test_cli_rejects_bad_values(tmp_path, capsys):
+    assert cli_main(["synth", "--out", str(tmp_path), "--set", "depth_width=4"]) == 1
+    assert "depth_width must be at least 8 pixels" in capsys.readouterr().err
+    assert cli_main(["synth", "--out", str(tmp_path), "--set", "scenes=0"]) == 1
+    assert "need scenes >= 1" in capsys.readouterr().err
 
 
 def test_job_folders():

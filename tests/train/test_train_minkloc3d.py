@@ -13,15 +13,16 @@ import torch
 
 pytest.importorskip("spconv")
 
+from cgisnet.cli import train_point as cli_point
+from cgisnet.cli.training import method_config
 from cgisnet.data.tuples import TupleSampler
 from cgisnet.io.manifest import Manifest
+from cgisnet.methods.minkloc3d.augment import MinkLoc3DAugmentConfig, augment_points
+from cgisnet.methods.minkloc3d.describer import MINKLOC3D_KIND
+from cgisnet.methods.minkloc3d.presets import MINKLOC3D_METHOD, PRESETS, batch_masks
+from cgisnet.methods.point.task import PointBaselineTask, train_point_baseline
 from cgisnet.models.checkpoint import load_checkpoint
-from cgisnet.models.minkloc3d import MINKLOC3D_KIND, minkloc3d_describer
 from cgisnet.retrieval.describe import describe_keyframes
-from cgisnet.train import cli_point
-from cgisnet.train.minkloc3d_augment import MinkLoc3DAugmentConfig, augment_points
-from cgisnet.train.point_baseline import PointBaselineTask, train_point_baseline
-from cgisnet.train.presets_minkloc3d import MINKLOC3D_METHOD, PRESETS, batch_masks
 from cgisnet.train.runtime import Distributed
 
 TINY = PRESETS["tiny"]
@@ -68,7 +69,7 @@ def test_smoke_training_loss_goes_down_and_checkpoint_describes(build, tiny_run)
     task = PointBaselineTask(MINKLOC3D_METHOD, build, TINY, progress=False)
     task.setup(torch.device("cpu"), Distributed(), None)  # the run's initial weights
     state = load_checkpoint(out / "last.pt")
-    describer = minkloc3d_describer(state, out / "last.pt")
+    describer = MINKLOC3D_METHOD.load(state, out / "last.pt")
     epochs = range(1, TINY.loop.epochs + 1)
     before = mean_anchor_loss(task, task.net, epochs)
     after = mean_anchor_loss(task, describer.net, epochs)
@@ -161,8 +162,8 @@ def test_cli_resolves_the_method_and_its_settings():
     args = parse("--method", "minkloc3d", "--dataset", "d", "--out", "o", "--preset", "metric",
                  "--set", "model.network.quantization_m=0.02", "--set",
                  "model.loss.margin=0.3")  # fmt: skip
-    method, cfg = cli_point.resolve(args)
-    assert method is MINKLOC3D_METHOD and cfg.model.network.quantization_m == 0.02
+    method, cfg = method_config(args)
+    assert method.name == "minkloc3d" and cfg.model.network.quantization_m == 0.02
     assert cfg.model.loss.margin == 0.3
-    _, default = cli_point.resolve(parse("--method", "minkloc3d", "--dataset", "d", "--out", "o"))
+    _, default = method_config(parse("--method", "minkloc3d", "--dataset", "d", "--out", "o"))
     assert default == PRESETS["paper"]

@@ -16,14 +16,15 @@ import torch
 from cgisnet.cli import main
 from cgisnet.io.errors import ConfigError, InputError
 from cgisnet.io.manifest import Manifest
+from cgisnet.methods.netvlad.features import build_map_cache, cached_describer, open_image_data
+from cgisnet.methods.netvlad.losses import netvlad_triplet_loss
+from cgisnet.methods.netvlad.network import ImageNetVLADConfig, ImageNetVLADNet
+from cgisnet.methods.netvlad.presets import PRESETS
+from cgisnet.methods.netvlad.task import ImageNetVLADTask, train_image_netvlad
+from cgisnet.methods.netvlad.vgg16 import prepare_images
+from cgisnet.methods.registry import load_describer
 from cgisnet.models.checkpoint import load_checkpoint
-from cgisnet.models.image_netvlad import ImageNetVLADConfig, ImageNetVLADNet
-from cgisnet.models.vgg16 import prepare_images
 from cgisnet.retrieval.describe import describe_keyframes, read_images
-from cgisnet.retrieval.describer import load_describer
-from cgisnet.train.image_features import CachedNetVLAD, build_map_cache, open_image_data
-from cgisnet.train.image_netvlad import ImageNetVLADTask, netvlad_triplet_loss, train_image_netvlad
-from cgisnet.train.presets_netvlad import PRESETS
 from cgisnet.train.runtime import Distributed
 
 
@@ -32,7 +33,7 @@ def hed_available() -> bool:
     try:
         import h5py  # noqa: F401
 
-        from cgisnet.models.vgg16 import hed_weights_path
+        from cgisnet.methods.netvlad.vgg16 import hed_weights_path
 
         hed_weights_path()
     except (ImportError, ConfigError):
@@ -116,7 +117,7 @@ def test_quadruplet_smoke_run_learns_and_describes(build, cache_dir, quadruplet_
     task = ImageNetVLADTask(build, run, tiny("tiny", cache_dir), progress=False)
     task.setup(torch.device("cpu"), Distributed(), load_checkpoint(run / "last.pt"))
     task.load_checkpoint_fields(load_checkpoint(run / "last.pt"))
-    cached, _ = describe_keyframes(CachedNetVLAD(task.net, task.cache, "c"), manifest, val, 64,
+    cached, _ = describe_keyframes(cached_describer(task.net, task.cache, "c"), manifest, val, 64,
                                    False)  # fmt: skip
     assert np.abs(from_images - cached).max() < FP16_TOLERANCE
     training = describer.config()["training"]

@@ -15,20 +15,18 @@ from cgisnet.data.clouds import variant_key
 from cgisnet.data.inputs import InputConfig
 from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.errors import ConfigError
+from cgisnet.methods.cgisnet.cached_taps import FeatureCache, cached_describer
+from cgisnet.methods.cgisnet.describer import PlaceDescriber, load_place_describer
+from cgisnet.methods.cgisnet.feature_cache import FP16_DESCRIPTOR_TOLERANCE, build_feature_cache
+from cgisnet.methods.cgisnet.place_data import build_network
+from cgisnet.methods.cgisnet.place_head import PlaceHeadConfig
+from cgisnet.methods.cgisnet.presets import PRESETS, CacheConfig
+from cgisnet.methods.cgisnet.stage2 import train_place, tuple_loss
 from cgisnet.models import KPFCNN, preset
 from cgisnet.models.checkpoint import config_dict, load_checkpoint, save_checkpoint
-from cgisnet.models.describer import PlaceDescriber, load_place_describer
-from cgisnet.models.place_head import PlaceHeadConfig
 from cgisnet.retrieval.describe import describe_keyframes
-from cgisnet.train.feature_cache import (
-    FP16_DESCRIPTOR_TOLERANCE,
-    FeatureCache,
-    build_feature_cache,
-)
 from cgisnet.train.loop import LoopConfig
-from cgisnet.train.place import train_place, tuple_loss
-from cgisnet.train.place_data import CachedHead, build_network, open_place_data
-from cgisnet.train.presets_place import PRESETS, CacheConfig
+from cgisnet.train.tuple_data import open_training_data
 
 TINY = replace(
     PRESETS["demo"],
@@ -107,13 +105,15 @@ def test_encoder_bit_identical_and_same_loss_without_cache(build, stage1, cached
     cached = metrics(cached_run[1])
     assert records[0]["val_recall_at_1"] == cached[0]["val_recall_at_1"]
     assert records[1]["loss"] == pytest.approx(cached[1]["loss"], abs=1e-5)
-    untrained = build_network(CACHED, stage1, open_place_data(build, CACHED))[0].head.state_dict()
+    untrained = build_network(CACHED, stage1, open_training_data(build, CACHED))[
+        0
+    ].head.state_dict()
     assert not all(torch.equal(untrained[k], after["head"][k]) for k in untrained)
 
 
 @pytest.mark.slow
 def test_cached_equals_uncached(build, stage1, tmp_path):
-    data = open_place_data(build, TINY)
+    data = open_training_data(build, TINY)
     net, pipeline = build_network(TINY, stage1, data)
     keys = data.cache_keys
     items = [(k, data.paths[k], None) for k in keys]
@@ -135,7 +135,7 @@ def test_cached_equals_uncached(build, stage1, tmp_path):
         )  # fmt: skip
         cache = FeatureCache(folder, net.kpconv_cfg.num_levels)
         assert len(cache) == len(keys)
-        cached = CachedHead(net, cache, "tiny")
+        cached = cached_describer(net, cache, "tiny")
         got, _ = describe_keyframes(cached, data.manifest, keyframes, 8, progress=False)
         err = float(np.abs(got - reference).max())
         assert err <= tol, (dtype, err)
@@ -151,7 +151,7 @@ def test_cached_equals_uncached(build, stage1, tmp_path):
 def test_cached_training_draws_equal_the_encoder_on_the_same_draw(build, stage1, tmp_path):
     """The cache's training variants are the encoder's taps of exactly those draws (a fresh point
     subset and grid rotation each), and two draws of one keyframe really differ."""
-    data = open_place_data(build, TINY)
+    data = open_training_data(build, TINY)
     net, pipeline = build_network(TINY, stage1, data)
     keys = data.sampler.keys[:4]
     items = [(k, data.paths[k], d) for d in (0, 1) for k in keys]
@@ -159,7 +159,8 @@ def test_cached_training_draws_equal_the_encoder_on_the_same_draw(build, stage1,
         tmp_path, net, pipeline, items, TINY.head.levels, data.manifest.dataset_id, "float32",
         16, 4, progress=False,
     )  # fmt: skip
-    cached = CachedHead(net, FeatureCache(folder, net.kpconv_cfg.num_levels), "tiny")
+    cache = FeatureCache(folder, net.kpconv_cfg.num_levels)
+    cached = cached_describer(net, cache, "tiny")
     collate = Collate(net.kpconv_cfg.pyramid(random_grid_rotation=True))
     for d in (0, 1):
         names = [variant_key(k, d) for k in keys]
@@ -171,13 +172,13 @@ def test_cached_training_draws_equal_the_encoder_on_the_same_draw(build, stage1,
     zero = cached.describe([None] * len(keys), [variant_key(k, 0) for k in keys])
     one = cached.describe([None] * len(keys), [variant_key(k, 1) for k in keys])
     assert np.abs(zero - one).max() > 1e-4  # the draws differ (far beyond float noise) ...
-    taps0, _ = cached.cache.taps([variant_key(k, 0) for k in keys])
-    taps1, _ = cached.cache.taps([variant_key(k, 1) for k in keys])
+    taps0, _ = cache.taps([variant_key(k, 0) for k in keys])
+    taps1, _ = cache.taps([variant_key(k, 1) for k in keys])
     assert taps0[2].shape != taps1[2].shape or not torch.equal(taps0[2], taps1[2])  # ... inputs too
 
 
 def test_cache_fingerprint_and_chunk_resume(build, stage1, tmp_path):
-    data = open_place_data(build, TINY)
+    data = open_training_data(build, TINY)
     net, pipeline = build_network(TINY, stage1, data)
     items = [(k, data.paths[k], None) for k in data.cache_keys]
     dataset_id = data.manifest.dataset_id
@@ -306,7 +307,7 @@ def test_ddp_two_cpu_ranks_share_the_epoch(build, stage1, tmp_path):
     run = tmp_path / "ddp"
     cmd = [
         sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
-        "-m", "cgisnet.cli", "train-place", "--dataset", str(build),
+        "-m", "cgisnet", "train-place", "--dataset", str(build),
         "--out", str(run), "--preset", "demo", "--stage1", str(stage1), "--set", "loop.epochs=1",
         "--set", "max_tuples_per_epoch=16", "--device", "cpu", "--quiet",
     ]  # fmt: skip
@@ -314,7 +315,7 @@ def test_ddp_two_cpu_ranks_share_the_epoch(build, stage1, tmp_path):
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 0, done.stderr[-3000:]
     cfg = PRESETS["demo"]
-    tuples = open_place_data(build, cfg).sampler.epoch_tuples(1, 16)
+    tuples = open_training_data(build, cfg).sampler.epoch_tuples(1, 16)
     steps = [
         tuples[i : i + cfg.tuples_per_step] for i in range(0, len(tuples), cfg.tuples_per_step)
     ]

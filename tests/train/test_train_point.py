@@ -12,16 +12,17 @@ import numpy as np
 import pytest
 import torch
 
+from cgisnet.cli import train_point as cli_point
+from cgisnet.cli.training import method_config
 from cgisnet.io.cloud import read_cloud_ply
 from cgisnet.io.errors import ConfigError
 from cgisnet.io.manifest import Manifest
 from cgisnet.io.ply import read_ply
+from cgisnet.methods.point.task import PointBaselineTask, train_point_baseline, tuple_losses
+from cgisnet.methods.pointnetvlad.network import POINTNETVLAD_KIND, prepare_points
+from cgisnet.methods.pointnetvlad.presets import POINTNETVLAD_METHOD, PRESETS
 from cgisnet.models.checkpoint import load_checkpoint
-from cgisnet.models.pointnetvlad import POINTNETVLAD_KIND, pointnetvlad_describer, prepare_points
 from cgisnet.retrieval.describe import describe_keyframes, read_points_ply
-from cgisnet.train import cli_point
-from cgisnet.train.point_baseline import PointBaselineTask, train_point_baseline, tuple_losses
-from cgisnet.train.presets_point import POINTNETVLAD_METHOD, PRESETS
 from cgisnet.train.runtime import Distributed
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -63,7 +64,7 @@ def test_smoke_training_loss_goes_down_and_checkpoint_describes(build, tiny_run)
     # sees other tuples (and a net that changes during the epoch), too noisy a signal here.
     task = PointBaselineTask(POINTNETVLAD_METHOD, build, PRESETS["tiny"], progress=False)
     task.setup(torch.device("cpu"), Distributed(), None)  # the run's initial weights
-    trained = pointnetvlad_describer(load_checkpoint(out / "last.pt"), out / "last.pt").net
+    trained = POINTNETVLAD_METHOD.load(load_checkpoint(out / "last.pt"), out / "last.pt").net
     epochs = range(1, PRESETS["tiny"].loop.epochs + 1)
     before, after = mean_loss(task, task.net, epochs), mean_loss(task, trained, epochs)
     assert after < 0.9 * before, (before, after)
@@ -71,7 +72,7 @@ def test_smoke_training_loss_goes_down_and_checkpoint_describes(build, tiny_run)
     assert summary["best_epoch"] is not None and summary["anchors"] > 0
     state = load_checkpoint(out / "last.pt")
     assert state["kind"] == POINTNETVLAD_KIND and state["epoch"] == PRESETS["tiny"].loop.epochs
-    describer = pointnetvlad_describer(state, out / "last.pt")
+    describer = POINTNETVLAD_METHOD.load(state, out / "last.pt")
     cfg = describer.config()
     assert "3 epoch(s)" in cfg["provenance"] and "random init" in cfg["provenance"]
     assert "keyframe clouds" in cfg["provenance"] and describer.reads == task.reads == "clouds"
@@ -120,7 +121,7 @@ def test_training_reads_the_4096_point_clouds_the_describer_reads(build, tmp_pat
     assert batch[0][:, 2].mean() > 0.3  # the camera frame as stored: z is depth, not zero-meaned
     out = tmp_path / "run"
     train_point_baseline(POINTNETVLAD_METHOD, build, out, cfg, "cpu", progress=False)
-    describer = pointnetvlad_describer(load_checkpoint(out / "last.pt"), out / "last.pt")
+    describer = POINTNETVLAD_METHOD.load(load_checkpoint(out / "last.pt"), out / "last.pt")
     assert describer.reads == "points4096"
     assert "4,096-point clouds" in describer.config()["provenance"]
     epochs = range(1, cfg.loop.epochs + 1)
@@ -163,21 +164,19 @@ def parse(*words: str) -> argparse.Namespace:
 def test_cli_resolves_presets_and_sets(capsys):
     args = parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o", "--preset", "demo",
                  "--set", "training.tuples.num_negatives=5", "--set", "model.normalise=oxford")  # fmt: skip
-    method, cfg = cli_point.resolve(args)
-    assert method is POINTNETVLAD_METHOD and cfg.model.num_points == 256
+    method, cfg = method_config(args)
+    assert method.name == "pointnetvlad" and cfg.model.num_points == 256
     assert cfg.training.tuples.num_negatives == 5 and cfg.model.normalise == "oxford"
-    _, default = cli_point.resolve(
-        parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o")
-    )
+    _, default = method_config(parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o"))
     assert default == PRESETS["paper"]
     with pytest.raises(ConfigError, match="presets"):
-        cli_point.resolve(parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o",
+        method_config(parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o",
                                 "--preset", "nope"))  # fmt: skip
     with pytest.raises(ConfigError, match="normalise"):
-        cli_point.resolve(parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o",
+        method_config(parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o",
                                 "--set", "model.normalise=unit"))  # fmt: skip
     with pytest.raises(SystemExit):
-        cli_point.resolve(parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o",
+        method_config(parse("--method", "pointnetvlad", "--dataset", "d", "--out", "o",
                                 "--help-config"))  # fmt: skip
     assert "training.queries_per_step" in capsys.readouterr().out
 
@@ -188,6 +187,6 @@ def test_cli_run_writes_a_checkpoint_of_the_untrained_net(build, tmp_path):
                  "--preset", "tiny", "--set", "loop.epochs=0", "--quiet", "--device", "cpu")  # fmt: skip
     assert cli_point.run(args) == 0
     state = load_checkpoint(out / "best.pt")
-    describer = pointnetvlad_describer(state, out / "best.pt")
+    describer = POINTNETVLAD_METHOD.load(state, out / "best.pt")
     assert describer.config()["provenance"].startswith("untrained")
     assert json.loads((out / "summary.json").read_text())["untrained_val_recall_at_1"] is not None

@@ -20,12 +20,12 @@ import torch
 
 from cgisnet.io.config import config_from_dict
 from cgisnet.io.errors import FormatError
+from cgisnet.methods.cgisnet.stage1 import PRESETS, SegmentationTask
 from cgisnet.models import KPFCNN
 from cgisnet.models.checkpoint import load_checkpoint, save_checkpoint
 from cgisnet.models.config import KPConvConfig
 from cgisnet.train.loop import LoopConfig, run_training
 from cgisnet.train.runtime import rng_state, seed_epoch, set_rng_state
-from cgisnet.train.segmentation import PRESETS, SegmentationTask
 
 TIMINGS = {"metrics.epoch_s", "metrics.train_seconds", "metrics.train_points_per_s",
            "metrics.val_s"}  # fmt: skip
@@ -140,7 +140,7 @@ def no_plots() -> Iterator[None]:
     """Plots are not under test and cost most of a tiny run's seconds (matplotlib)."""
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr("cgisnet.train.loop.plot_curves", lambda *args: None)
-        patch.setattr("cgisnet.train.segmentation.plot_confusion", lambda *args: None)
+        patch.setattr("cgisnet.methods.cgisnet.stage1.plot_confusion", lambda *args: None)
         yield
 
 

@@ -19,10 +19,10 @@ from cgisnet.data.inputs import InputPipeline
 from cgisnet.io.config import config_to_dict
 from cgisnet.io.errors import ConfigError
 from cgisnet.io.manifest import Manifest
+from cgisnet.methods.cgisnet.stage1 import PRESETS, train_segmentation
+from cgisnet.methods.cgisnet.stage1_metrics import chance_levels, iou_metrics, per_class_iou
 from cgisnet.models.checkpoint import load_checkpoint, load_kpfcnn
 from cgisnet.train.batches import epoch_batches
-from cgisnet.train.segmentation import PRESETS, train_segmentation
-from cgisnet.train.segmentation_metrics import chance_levels, iou_metrics, per_class_iou
 
 # The small network on few points, 3 steps of ~2 clouds per epoch: seconds per epoch.
 _SMALL = PRESETS["small"]
@@ -44,7 +44,7 @@ def with_epochs(cfg, epochs):
 TRAIN_SCRIPT = """
 import json, sys
 from cgisnet.io.config import config_from_dict
-from cgisnet.train.segmentation import SegmentationConfig, train_segmentation
+from cgisnet.methods.cgisnet.stage1 import SegmentationConfig, train_segmentation
 cfg = config_from_dict(SegmentationConfig, json.loads(sys.argv[1]))
 train_segmentation(sys.argv[2], sys.argv[3], cfg, "cpu")
 """

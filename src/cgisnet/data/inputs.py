@@ -9,9 +9,9 @@ One `InputConfig` (point cap, colour, seed) and small composable transforms of a
 - `cap_points`: a uniform subset of `max_points` points without replacement, drawn from the rng it
   is given: `keyed_rng(key, seed)` makes it a fixed function of the keyframe (evaluation),
   `draw_rng(key, seed, draw)` one of many draws of it (stage-2 training: a fresh subset and a fresh
-  pooling-grid orientation at every load, as the official loader, SPEC A.7, C.4), and
+  pooling-grid orientation at every load, as the official loader, docs/paper.md A.7, C.4), and
   `np.random.default_rng([seed, epoch, index])` the stage-1 draw of an epoch;
-- `with_features`: the input features of SPEC A.6, [1] or [1, r, g, b] with colours in [0, 1].
+- `with_features`: the input features of docs/paper.md A.6, [1] or [1, r, g, b] with colours in [0, 1].
 
 `InputPipeline` binds the config to the grids of a network and a build. The order of the steps is
 the stage's: stage 2 canonicalises first and makes features last; stage 1 makes features first
@@ -40,10 +40,10 @@ class InputConfig:
     """What reaches the network of a stored cloud (the grid follows the network)."""
 
     max_points: int | None = 9000
-    """Point cap: a cloud with more points keeps a uniform subset of this many (SPEC A.7, C.4);
+    """Point cap: a cloud with more points keeps a uniform subset of this many (docs/paper.md A.7, C.4);
     None = no cap (stage 1: calibrated as the 80th percentile of the training clouds)."""
     use_colour: bool = True
-    """Features [1, r, g, b] (colour in [0, 1]) if True, else [1] (SPEC A.6)."""
+    """Features [1, r, g, b] (colour in [0, 1]) if True, else [1] (docs/paper.md A.6)."""
     seed: int = 0
     """Mixed with each cloud's key (evaluation) or with (epoch, index) (training) to draw the
     point subset."""
@@ -128,13 +128,13 @@ def cap_points(sample: Sample, max_points: int, rng: np.random.Generator) -> Sam
 
 
 def input_features(rgb: np.ndarray, in_features_dim: int) -> np.ndarray:
-    """(N, in_features_dim) float32: [1] or [1, r/255, g/255, b/255] (SPEC A.6)."""
+    """(N, in_features_dim) float32: [1] or [1, r/255, g/255, b/255] (docs/paper.md A.6)."""
     ones = np.ones((len(rgb), 1), np.float32)
     if in_features_dim == 1:
         return ones
     if in_features_dim == 4:
         return np.concatenate([ones, np.asarray(rgb, np.float32) / 255.0], axis=1)
-    raise ValueError(f"in_features_dim must be 1 or 4 (SPEC A.6), got {in_features_dim}")
+    raise ValueError(f"in_features_dim must be 1 or 4 (docs/paper.md A.6), got {in_features_dim}")
 
 
 def with_features(sample: Sample, in_features_dim: int) -> Sample:

@@ -1,4 +1,4 @@
-"""Training tuples for stage 2 (SPEC Part 2 D.1, Part 3 item 4): anchor, positives, negatives, n*.
+"""Training tuples for stage 2 (docs/paper.md D.1, choice 4): anchor, positives, negatives, n*.
 
 Built from the builder's `tuples/<split>.json` (per-scan positives < 2 m and negatives > 4 m, as
 keyframe indices) and, for the optional size quota, the manifest's point counts. Keyframes are

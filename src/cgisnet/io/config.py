@@ -1,4 +1,4 @@
-"""Typed configs: one strict loader, dotted overrides, and the command-line options that use them.
+"""Typed configs: one strict loader, dotted overrides, and the field list of `--help-config`.
 
 Every step's configuration is a (nested) frozen dataclass with a docstring per field. This module
 turns plain data into those dataclasses and back, for all of them:
@@ -8,21 +8,20 @@ turns plain data into those dataclasses and back, for all of them:
   unknown key, a wrong type or a value the dataclass refuses is a `ConfigError` naming the key;
 - `apply_override(data, "a.b=value")`: one `--set` (the value is read as JSON when it parses,
   e.g. `3`, `1e-3`, `true`, `null`, `[2, 3, 4]`, else taken as a string);
-- `add_config_arguments(parser, presets)` / `config_from_args(args, cls, presets)`: `--preset`,
-  `--config FILE` and `--set a.b=value` on a command, plus `--show-config` and `--help-config`
-  (every field with its type, default and docstring), all generated from the dataclass.
+- `resolve_config(cls, preset, file, sets)`: a preset, then a JSON file, then each `--set`;
+- `field_help(cls)`: every field with its type, default and docstring (`--help-config`).
+
+The command-line options that use them are `cgisnet.cli.options`'.
 
 The resolution order is preset, then `--config` (merged key by key), then each `--set` in turn.
 """
 
 from __future__ import annotations
 
-import argparse
 import ast
 import dataclasses
 import inspect
 import json
-import sys
 import textwrap
 import typing
 from collections.abc import Mapping, Sequence
@@ -40,7 +39,7 @@ def _int_as_float(value: Any) -> Any:
     return float(value) if isinstance(value, int) and not isinstance(value, bool) else value
 
 
-_DACITE = dacite.Config(strict=True, cast=[tuple], type_hooks={float: _int_as_float})
+_DACITE = dacite.Config(strict=True, cast=[tuple, Path], type_hooks={float: _int_as_float})
 
 
 def config_to_dict(cfg: Any) -> Any:
@@ -189,53 +188,6 @@ def resolve_config(
     return config_from_dict(cls, data, source if not sets else f"{source} + --set")
 
 
-# ---------------------------------------------------------------- command-line options
-
-
-def add_config_arguments(
-    parser: argparse.ArgumentParser, presets: Mapping[str, Any] | None, default: str | None
-) -> None:
-    """`--preset` (when there are presets), `--config`, `--set`, `--show-config`, `--help-config`."""
-    if presets:
-        parser.add_argument(
-            "--preset",
-            choices=sorted(presets),
-            default=default,
-            help=f"starting configuration (default {default})",
-        )
-    parser.add_argument(
-        "--config", type=Path, help="JSON config (or a run's config.json) applied on the preset"
-    )
-    parser.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="change one field, e.g. --set optimiser.lr=1e-3 (repeatable; --help-config lists "
-        "every field)",
-    )
-    parser.add_argument(
-        "--show-config", action="store_true", help="print the resolved config as JSON and exit"
-    )
-    parser.add_argument(
-        "--help-config", action="store_true", help="list every config field and exit"
-    )
-
-
-def config_from_args(args: argparse.Namespace, cls: type, presets: Mapping[str, Any]) -> Any:
-    """The config the options ask for; prints it (or the field list) and exits when asked."""
-    name = getattr(args, "preset", None)
-    base = presets[name] if name is not None else cls()
-    if getattr(args, "help_config", False):
-        print(field_help(cls, preset=(name, base) if name is not None else None))
-        raise SystemExit(0)
-    cfg = resolve_config(cls, base, args.config, args.set)
-    if getattr(args, "show_config", False):
-        print(json.dumps(config_to_dict(cfg), indent=2, sort_keys=True))
-        raise SystemExit(0)
-    return cfg
-
-
 def field_docs(cls: type) -> dict[str, str]:
     """The docstring written under each field of a dataclass (empty where there is none)."""
     try:
@@ -283,8 +235,3 @@ def field_help(
                 textwrap.fill(docs[f.name], 96, initial_indent="    ", subsequent_indent="    ")
             )
     return "\n".join(lines)
-
-
-def print_error(command: str, exc: BaseException) -> None:
-    """The one-line form every command prints for a user's error."""
-    print(f"cgisnet {command}: error: {exc}", file=sys.stderr)

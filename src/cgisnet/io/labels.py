@@ -1,7 +1,7 @@
 """The label set of keyframe clouds: NYU40 ids restricted to the ScanNet-20 benchmark classes.
 
 A cloud's `label` is an NYU40 id in `BENCHMARK_NYU40_IDS`, or 0 (ignored / unlabelled). Stage 1
-trains on the index in that sorted set (0…19), -1 for ignored (SPEC Part 2, B.1).
+trains on the index in that sorted set (0…19), -1 for ignored (docs/paper.md B.1).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ neighbour features when it needs them.
 
 For the whole level: neighbour offsets, then the columns past the kernel's reach are cut. Per
 chunk: exact distances (cdist without the matmul trick) → pruning of neighbours farther than σ from
-every kernel point (their h is 0 for all k, so dropping them is exact: SPEC A.5's top-k pruning,
+every kernel point (their h is 0 for all k, so dropping them is exact: docs/paper.md A.5's top-k pruning,
 applied per chunk and to rigid convolutions too) → influences → `index_select` gather → `bmm` →
 one matmul with W reshaped (K·C_in, C_out). Backward gives the gradients of the features, of the
 weights and — for deformable convolutions — of the per-query kernel points (through h); point

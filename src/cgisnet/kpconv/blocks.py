@@ -1,4 +1,4 @@
-"""KPConv network blocks (SPEC A.3): unary, simple, resnet bottleneck (rigid / deformable /
+"""KPConv network blocks (docs/paper.md A.3): unary, simple, resnet bottleneck (rigid / deformable /
 strided), nearest upsampling, and the pooling helpers.
 
 Every block takes `(x, batch)` where `batch` is a `cgisnet.data.batch.KPConvBatch` (anything with

@@ -1,6 +1,6 @@
 """Calibration of the KPConv input: neighbour limits (90 % untouched rule) and the batch point budget.
 
-Neighbour limits (SPEC A.7, `calibration(..., untouched_ratio=0.9)`): histogram the uncapped
+Neighbour limits (docs/paper.md A.7, `calibration(..., untouched_ratio=0.9)`): histogram the uncapped
 neighbourhood sizes of every level over sample clouds, then take per level the smallest size n
 whose cumulative count reaches `untouched_ratio` of all neighbourhoods — so at least 90 % of them
 are never cut. The official histogram drops sizes ≥ `hist_n`; here they go to the last bin, so

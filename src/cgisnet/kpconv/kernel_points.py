@@ -4,7 +4,7 @@ The disposition is made once by our own repulsion optimisation (`optimise_dispos
 and stored beside this module as `kernel_points_k{K}.npy`; `load_disposition` reads it (and makes
 it, without writing, for a K that has no stored file). Each KPConv then draws its own copy:
 N(0, 0.01²) noise on the unit disposition, scaled by the block radius, rotated by a random angle
-about the z axis only (SPEC A.4: what the official code does for `fixed='center'`).
+about the z axis only (docs/paper.md A.4: what the official code does for `fixed='center'`).
 
 Energy minimised (per candidate): Σ_{i<j} 1/‖p_i − p_j‖ + 5 Σ_i ‖p_i‖² — mutual repulsion held
 together by a quadratic well. The result is rescaled so that the mean distance of the free points to

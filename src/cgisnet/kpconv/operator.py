@@ -1,4 +1,4 @@
-"""The KPConv operator (SPEC A.4) and its deformable variant (SPEC A.5) as `nn.Module`s.
+"""The KPConv operator (docs/paper.md A.4) and its deformable variant (docs/paper.md A.5) as `nn.Module`s.
 
 For a query q with pre-computed neighbours x_j (global indices, shadow index = number of support
 points → an appended dummy point at 1e6 with a zero feature row):

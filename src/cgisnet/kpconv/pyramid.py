@@ -2,12 +2,12 @@
 
 Per cloud: level 0 = the input points as given (the data pipeline has already put them on the
 `first_subsampling_dl_m` grid); level l+1 = grid-subsampling barycentres of level l at 2·dl_l,
-optionally on a randomly rotated grid, a new rotation per cloud and level (training; SPEC A.7), and
-never rotated at evaluation (SPEC Part 3 item 5, so evaluation is deterministic).
+optionally on a randomly rotated grid, a new rotation per cloud and level (training; docs/paper.md A.7), and
+never rotated at evaluation (docs/paper.md choice 5, so evaluation is deterministic).
 
 Neighbour matrices come from scipy's cKDTree `query(k=limit, distance_upper_bound=r)`: rows are
 sorted by distance, truncated to the `limit` closest, and padded with the number of support points —
-exactly KPConv's "shadow index" convention. Radii per level follow SPEC A.2:
+exactly KPConv's "shadow index" convention. Radii per level follow docs/paper.md A.2:
 
 - neighbours of level l: 6·dl_l if any block of level l is deformable, else 2.5·dl_l;
 - pools l → l+1 (query = level l+1, support = level l): the deform radius only if the strided block

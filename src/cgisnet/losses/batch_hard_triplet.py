@@ -1,4 +1,4 @@
-"""MinkLoc3D's batch-hard triplet loss with positive / negative masks (BASELINES.md §4.2, [ML1]).
+"""MinkLoc3D's batch-hard triplet loss with positive / negative masks (docs/paper.md K4.2, [ML1]).
 
 For a batch of descriptors x_1..x_B (not normalised) and boolean masks P (i, j positive) and
 N (i, j negative), with d the plain Euclidean distance:

@@ -1,4 +1,4 @@
-"""The deformable-KPConv offset regulariser (SPEC A.5, `p2p_fitting_regularizer`).
+"""The deformable-KPConv offset regulariser (docs/paper.md A.5, `p2p_fitting_regularizer`).
 
 For every deformable KPConv of the last forward pass, with σ its influence distance:
 
@@ -46,7 +46,7 @@ def fitting_and_repulsion(
 def deformable_regularizer(
     model: nn.Module, fitting_power: float = 1.0, repulse_extent: float = 1.2
 ) -> torch.Tensor:
-    """The regulariser of SPEC A.5 over every deformable KPConv of the last forward (with grad).
+    """The regulariser of docs/paper.md A.5 over every deformable KPConv of the last forward (with grad).
 
     Zero (a tensor) when the model has no deformable convolution or ran without autograd.
     """

@@ -1,4 +1,4 @@
-"""Place-recognition losses of CGiS-Net (SPEC Part 2 D.2): lazy triplet and lazy quadruplet.
+"""Place-recognition losses of CGiS-Net (docs/paper.md D.2): lazy triplet and lazy quadruplet.
 
 Distances are plain Euclidean (square root taken), the best (closest) positive is used, and the
 hinge is maximised over negatives ("lazy"). Inputs are batched over T tuples:

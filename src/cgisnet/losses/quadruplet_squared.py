@@ -1,4 +1,4 @@
-"""PointNetVLAD's lazy quadruplet loss on SQUARED L2 distances (BASELINES.md §3.3, [PNV]).
+"""PointNetVLAD's lazy quadruplet loss on SQUARED L2 distances (docs/paper.md K3.3, [PNV]).
 
 For one query q with positives p_i, negatives n_j and the other negative n* (negative to q and to
 every n_j), with d = squared Euclidean distance:

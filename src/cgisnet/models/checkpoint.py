@@ -5,8 +5,11 @@ file, fsync, rename) and read by `load_checkpoint` with `torch.load(weights_only
 is unpickled beyond tensors and plain containers. Each network's config travels inside:
 
 - stage 1: `{"model": KPFCNN state_dict, "kpconv_config": {...}, ...}` → `load_kpfcnn`;
-- stage 2: `place_checkpoint_fields(...)`: `kind`, `encoder`, `head`, `kpconv_config`,
-  `head_config`, `input_config`, `train_encoder`, `method` → `load_cgisnet`.
+- every method's trained network: a `kind` naming the method's checkpoint layout, and what its
+  loader reads back (`cgisnet.methods`: each method registers the kinds it reads).
+
+The helpers `require_fields`, `config_from_field`, `built_or_error` and `load_weights` turn what a
+loader can find wrong in a checkpoint into a `FormatError` naming the file and the field.
 
 Integrity: torch does not check the CRCs of the zip it writes, so a flipped bit inside a weight
 would load silently. `save_checkpoint` therefore stores `digest`, the sha256 of every tensor
@@ -32,16 +35,12 @@ from typing import Any, TypeVar
 
 import torch
 
-from cgisnet.data.inputs import InputConfig, InputPipeline
 from cgisnet.io.atomic import atomic_open
 from cgisnet.io.errors import ConfigError, FormatError, MissingInputError
-from cgisnet.models.cgisnet import CGiSNet, make_encoder, make_head
 from cgisnet.models.config import KPConvConfig
-from cgisnet.models.place_head import PlaceHeadConfig
 from cgisnet.models.segmentation import KPFCNN
 
 CHECKPOINT_FORMAT = 1
-PLACE_CHECKPOINT_KIND = "cgisnet.place/1"
 DIGEST_FIELD = "digest"
 
 log = logging.getLogger(__name__)
@@ -71,7 +70,7 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         state = torch.load(path, map_location=map_location, weights_only=True)
     # torch raises many types for a damaged zip / pickle (or an unreadable file): all "bad file"
     except Exception as exc:
-        raise FormatError(path, "file", "a readable cgisnet checkpoint", _short(exc)) from exc
+        raise FormatError(path, "file", "a readable cgisnet checkpoint", short_error(exc)) from exc
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise FormatError(path, "format", f"a cgisnet checkpoint of format {CHECKPOINT_FORMAT}")
     _check_digest(path, state)
@@ -125,7 +124,7 @@ def _feed(h, value: Any) -> None:
         h.update(f"{type(value).__name__}{len(text)}:{text}".encode())
 
 
-def _short(exc: BaseException) -> str:
+def short_error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {str(exc)[:300]}"
 
 
@@ -137,7 +136,7 @@ def config_dict(cfg: Any) -> dict[str, Any]:
     }
 
 
-def _config_from(cls, data: Any, path: str | Path, field: str):
+def config_from_field(cls, data: Any, path: str | Path, field: str):
     """A config dataclass from a checkpoint field; a FormatError naming file and field if not."""
     from cgisnet.io.config import config_from_dict
 
@@ -148,17 +147,19 @@ def _config_from(cls, data: Any, path: str | Path, field: str):
         raise FormatError(path, field, f"a {cls.__name__}", found) from exc
 
 
-def _built(path: str | Path, field: str, make: Callable[[], T]) -> T:
+def built_or_error(path: str | Path, field: str, make: Callable[[], T]) -> T:
     """`make()`, whose failure means the config stored in `field` cannot build its network."""
     try:
         return make()
     except (ValueError, TypeError, IndexError, RuntimeError) as exc:
         raise FormatError(
-            path, field, "a config the network can be built from", _short(exc)
+            path, field, "a config the network can be built from", short_error(exc)
         ) from exc
 
 
-def _require(state: dict[str, Any], path: str | Path, fields: tuple[str, ...], what: str) -> None:
+def require_fields(
+    state: dict[str, Any], path: str | Path, fields: tuple[str, ...], what: str
+) -> None:
     for key in fields:
         if key not in state:
             raise FormatError(path, key, f"a {what} checkpoint field", "missing")
@@ -166,8 +167,8 @@ def _require(state: dict[str, Any], path: str | Path, fields: tuple[str, ...], w
 
 def kpconv_config_of(state: dict[str, Any], path: str | Path) -> KPConvConfig:
     """The network config stored in a checkpoint (both stages store one as `kpconv_config`)."""
-    _require(state, path, ("kpconv_config",), "network")
-    return _config_from(KPConvConfig, state["kpconv_config"], path, "kpconv_config")
+    require_fields(state, path, ("kpconv_config",), "network")
+    return config_from_field(KPConvConfig, state["kpconv_config"], path, "kpconv_config")
 
 
 def load_kpfcnn(
@@ -175,79 +176,23 @@ def load_kpfcnn(
 ) -> tuple[KPFCNN, KPConvConfig, dict[str, Any]]:
     """The network of a stage-1 checkpoint (in eval mode), its config and the whole checkpoint."""
     state = load_checkpoint(path, map_location=device)
-    _require(state, path, ("model", "kpconv_config"), "stage-1 (segmentation)")
+    require_fields(state, path, ("model", "kpconv_config"), "stage-1 (segmentation)")
     cfg = kpconv_config_of(state, path)
-    model = _built(path, "kpconv_config", lambda: KPFCNN(cfg))
-    _load_state(model, state["model"], path, "model")
+    model = built_or_error(path, "kpconv_config", lambda: KPFCNN(cfg))
+    load_weights(model, state["model"], path, "model")
     return model.to(device).eval(), cfg, state
 
 
-def _load_state(module: torch.nn.Module, state: Any, path: str | Path, field: str) -> None:
+def load_weights(
+    module: torch.nn.Module,
+    state: Any,
+    path: str | Path,
+    field: str,
+    expected: str = "weights matching its config",
+) -> None:
+    """`module.load_state_dict(state)`; weights that do not fit (shape, keys, type) are a
+    FormatError naming the file and the field."""
     try:
         module.load_state_dict(state)
     except (RuntimeError, TypeError, AttributeError, ValueError) as exc:  # shape or key mismatch
-        raise FormatError(path, field, "weights matching its config", str(exc)[:300]) from exc
-
-
-def place_checkpoint_fields(net: CGiSNet, pipeline: InputPipeline, method: str) -> dict[str, Any]:
-    """What a stage-2 checkpoint needs to rebuild its network and input pipeline alone."""
-    return {
-        "kind": PLACE_CHECKPOINT_KIND,
-        "method": method,
-        "encoder": net.encoder.state_dict(),
-        "head": net.head.state_dict(),
-        "kpconv_config": config_dict(net.kpconv_cfg),
-        "head_config": config_dict(net.head.cfg),
-        "input_config": pipeline.to_dict(),
-        "train_encoder": net.train_encoder,
-    }
-
-
-def cgisnet_from_state(
-    state: dict[str, Any], source: str | Path = "checkpoint"
-) -> tuple[CGiSNet, InputPipeline, str]:
-    """(network, input pipeline, method name) of `place_checkpoint_fields` as stored."""
-    if state.get("kind") != PLACE_CHECKPOINT_KIND:
-        raise FormatError(
-            source,
-            "kind",
-            f"a stage-2 (place) checkpoint {PLACE_CHECKPOINT_KIND!r}",
-            repr(state.get("kind")),
-        )
-    _require(
-        state,
-        source,
-        ("encoder", "head", "kpconv_config", "head_config", "input_config"),
-        "stage-2",
-    )
-    kpconv = kpconv_config_of(state, source)
-    encoder = _built(source, "kpconv_config", lambda: make_encoder(kpconv))
-    _load_state(encoder, state["encoder"], source, "encoder")
-    head_cfg = _config_from(PlaceHeadConfig, state["head_config"], source, "head_config")
-    head = _built(source, "head_config", lambda: make_head(head_cfg, 0))
-    _load_state(head, state["head"], source, "head")
-    pipeline = _pipeline_from(state["input_config"], source)
-    train_encoder = bool(state.get("train_encoder", False))
-    net = _built(source, "head_config", lambda: CGiSNet(encoder, head, train_encoder))
-    return net, pipeline, str(state.get("method", "CGiS-Net"))
-
-
-def _pipeline_from(data: Any, source: str | Path) -> InputPipeline:
-    """`InputPipeline.from_dict`, strictly: every key and type checked against `InputConfig`."""
-    field = "input_config"
-    if not isinstance(data, dict):
-        raise FormatError(source, field, "an input pipeline object", type(data).__name__)
-    rest = dict(data)
-    grids = [rest.pop(key, None) for key in ("grid_m", "source_grid_m")]
-    if not all(isinstance(g, int | float) and not isinstance(g, bool) and g > 0 for g in grids):
-        raise FormatError(source, field, "positive numbers grid_m and source_grid_m", repr(grids))
-    cfg = _config_from(InputConfig, rest, source, field)
-    return _built(source, field, lambda: InputPipeline(cfg, float(grids[0]), float(grids[1])))
-
-
-def load_cgisnet(
-    path: str | Path, device: str | torch.device = "cpu"
-) -> tuple[CGiSNet, InputPipeline, str]:
-    """The network of a stage-2 checkpoint (`best.pt` / `last.pt`) in eval mode on `device`."""
-    net, pipeline, name = cgisnet_from_state(load_checkpoint(path, map_location="cpu"), path)
-    return net.to(device).eval(), pipeline, name
+        raise FormatError(path, field, expected, str(exc)[:300]) from exc

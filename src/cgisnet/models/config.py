@@ -1,4 +1,4 @@
-"""Configuration of the KPConv encoder–decoder (KP-FCNN) and its presets (SPEC A.1–A.3, B).
+"""Configuration of the KPConv encoder–decoder (KP-FCNN) and its presets (docs/paper.md A.1–A.3, B).
 
 Presets are data: `PRESETS["paper"]` keeps every number of the official code; `PRESETS["small"]`
 is a narrow, mostly rigid network on a coarser grid that trains on a CPU in minutes. Variants
@@ -28,7 +28,7 @@ PAPER_ENCODER: tuple[str, ...] = (
     "resnetb_deformable",
     "resnetb_deformable",
 )
-"""The 14 encoder blocks of SPEC A.1 (train_ScannetSLAM.py)."""
+"""The 14 encoder blocks of docs/paper.md A.1 (train_ScannetSLAM.py)."""
 
 PAPER_DECODER: tuple[str, ...] = (
     "nearest_upsample",
@@ -40,7 +40,7 @@ PAPER_DECODER: tuple[str, ...] = (
     "nearest_upsample",
     "unary",
 )
-"""The 8 decoder blocks of SPEC A.1."""
+"""The 8 decoder blocks of docs/paper.md A.1."""
 
 SMALL_ENCODER: tuple[str, ...] = (
     "simple",
@@ -62,7 +62,7 @@ class KPConvConfig:
     """KP-FCNN: architecture, widths, KPConv geometry, normalisation and regulariser."""
 
     in_features_dim: int = 4
-    """Input features per point: 1 → [1], 4 → [1, r, g, b] (SPEC A.6)."""
+    """Input features per point: 1 → [1], 4 → [1, r, g, b] (docs/paper.md A.6)."""
     first_features_dim: int = 64
     """Output width of level 0 (doubles per level: 64·2^l); the first block outputs half."""
     num_kernel_points: int = 15
@@ -104,7 +104,7 @@ class KPConvConfig:
     def __post_init__(self) -> None:
         if self.in_features_dim not in (1, 4):
             raise ValueError(
-                f"in_features_dim must be 1 or 4 (SPEC A.6), got {self.in_features_dim}"
+                f"in_features_dim must be 1 or 4 (docs/paper.md A.6), got {self.in_features_dim}"
             )
         for name in self.encoder_blocks + self.decoder_blocks:
             parse_block_name(name)
@@ -145,7 +145,7 @@ class KPConvConfig:
         return levels
 
     def pyramid(self, random_grid_rotation: bool = False) -> PyramidConfig:
-        """The pyramid geometry this network needs (radii per SPEC A.2)."""
+        """The pyramid geometry this network needs (radii per docs/paper.md A.2)."""
         groups = self.level_blocks()
         deform_levels = tuple(any("deformable" in b for b in g) for g in groups)
         deform_pools = tuple(

@@ -1,4 +1,4 @@
-"""The KPConv encoder (SPEC A.1–A.3) returning one feature tensor per level (SPEC C.1).
+"""The KPConv encoder (docs/paper.md A.1–A.3) returning one feature tensor per level (docs/paper.md C.1).
 
 `levels[l]` is the output of the last block of level l before its strided block (for the last
 level: the encoder's final output) — the U-Net skips and CGiS-Net's F1…F5 taps at once.

@@ -1,4 +1,4 @@
-"""NetVLAD over packed point sets (SPEC Part 2 C.3).
+"""NetVLAD over packed point sets (docs/paper.md C.3).
 
 Aggregators follow one contract: `features (ΣN, D), lengths (B,) -> (B, D_out)`, where the rows of
 `features` are the points of cloud 0, then cloud 1, … (`lengths[b]` rows each).

@@ -1,6 +1,6 @@
 """NetVLADLoupe: PointNetVLAD's NetVLAD layer (BatchNorm'd soft assignment, reduction, gating).
 
-BASELINES.md §3.2, [PNV] `NetVLADLoupe` (and the NetVLAD of DH3D's global branch, which adds a
+docs/paper.md K3.2, [PNV] `NetVLADLoupe` (and the NetVLAD of DH3D's global branch, which adds a
 per-point attention weight and a final L2). For one cloud X (N, D):
 
 1. `act = softmax_K(BN_K(X·W))` — W (D, K); the BatchNorm1d(K) runs over every point of the batch

@@ -1,4 +1,4 @@
-"""KP-FCNN for semantic segmentation: encoder, U-Net decoder, per-point head (SPEC A.3, B).
+"""KP-FCNN for semantic segmentation: encoder, U-Net decoder, per-point head (docs/paper.md A.3, B).
 
 Decoder: each `nearest_upsample` copies the closest coarser point's features to the finer level,
 the next block gets the concatenated encoder skip of that level: 1024+512→512, 512+256→256,
@@ -79,5 +79,5 @@ class KPFCNN(nn.Module):
         return self.head_softmax(self.head_mlp(self.decoder(self.encoder(batch), batch)))
 
     def encode(self, batch) -> tuple[torch.Tensor, ...]:
-        """The encoder's per-level features F1…F5 (SPEC C.1) without running the decoder."""
+        """The encoder's per-level features F1…F5 (docs/paper.md C.1) without running the decoder."""
         return self.encoder(batch)

@@ -152,7 +152,7 @@ def write_results_doc(
         "## Why top-1 retrievals failed",
         "",
         "A retrieval is correct only from the query's own scan within the success radius "
-        "(SPEC F.1), so another scan of the same room counts as a failure.",
+        "(docs/paper.md F.1), so another scan of the same room counts as a failure.",
         "",
     ]
     for split, rs in results.items():

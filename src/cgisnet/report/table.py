@@ -1,7 +1,8 @@
 """Markdown tables from results documents, in the layout of the paper's Table I.
 
 Each of our runs is matched to a paper row by its method name (`paper_key`), and the paper's
-figures (ScanNetPR test split, Ming et al., IROS 2022, Table I) stand in columns beside ours.
+figures (ScanNetPR test split, Ming et al., IROS 2022, Table I; each method registers its rows)
+stand in columns beside ours.
 Our figures are on whatever dataset the results say; the table states both.
 """
 
@@ -9,52 +10,18 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
 
+from cgisnet.methods.method import PaperRow
+from cgisnet.methods.registry import paper_rows
 
-@dataclass(frozen=True)
-class PaperRow:
-    key: str
-    """Canonical method name our results use (`results["method"]`)."""
-    label: str
-    """The method as the paper's table names it."""
-    inputs: str
-    """What the method sees."""
-    recall_percent: tuple[float, float, float]
-    """The paper's Average Recall @1, @2, @3 (%), ScanNetPR test."""
-    source: str = "paper"
-    """Where the figures come from: "paper" (Table I) or "authors' log" (the authors' result
-    logs, `VLAD results/Summary.txt` of their repository: measured by them, not in the paper)."""
-
-
-PAPER_TABLE_I: tuple[PaperRow, ...] = (
-    PaperRow("sift_bow", "SIFT + BoW", "RGB images", (16.16, 21.17, 24.38)),
-    PaperRow("netvlad", "NetVLAD", "RGB images", (21.77, 33.81, 41.49)),
-    PaperRow("pointnetvlad", "PointNetVLAD", "points", (5.31, 7.50, 9.99)),
-    PaperRow("minkloc3d", "MinkLoc3D", "points", (3.32, 5.81, 8.27)),
-    PaperRow("indoor_dh3d", "Indoor DH3D", "RGB points", (16.10, 21.92, 25.30)),
-    PaperRow("cgisnet", "CGiS-Net (default)", "RGB points", (61.12, 70.23, 75.06)),
-    PaperRow("cgisnet_no_colour", "CGiS-Net w/o colour", "points", (39.62, 50.92, 56.14)),
-    PaperRow("cgisnet_no_geometry", "CGiS-Net w/o geometry", "RGB points", (40.07, 51.28, 58.96)),
-    PaperRow("cgisnet_no_semantics", "CGiS-Net w/o semantics", "RGB points", (54.95, 64.49, 70.36)),
-    PaperRow("cgisnet_fixed_density", "CGiS-Net fixed density", "points", (31.58, 42.29, 48.93)),
-)
 PAPER_DATASET = "ScanNetPR test (paper, Table I)"
 
-AUTHORS_LOG_ROWS: tuple[PaperRow, ...] = (
-    PaperRow(
-        "netvlad_triplet",
-        "NetVLAD, triplet loss, no reduction",
-        "RGB images",
-        (40.57, 52.55, 60.14),
-        source="authors' log",
-    ),
-)
-"""Reference figures that are not the paper's: the authors' own logs of variants the paper did
-not report (BASELINES.md §2.1: the paper's NetVLAD row is the weakest of three they ran)."""
+REFERENCE_ROWS: tuple[PaperRow, ...] = paper_rows()
+"""Every row of our Table I, in order: each registered method's rows (`Method.paper_rows`): the
+paper's, with the authors'-log rows after their method."""
 
-REFERENCE_ROWS: tuple[PaperRow, ...] = PAPER_TABLE_I[:2] + AUTHORS_LOG_ROWS + PAPER_TABLE_I[2:]
-"""Every row of our Table I, in order: the paper's, with the authors'-log rows after their method."""
+PAPER_TABLE_I: tuple[PaperRow, ...] = tuple(r for r in REFERENCE_ROWS if r.source == "paper")
+"""The paper's own Table I."""
 
 _ALIASES = {
     "sift": "sift_bow",

@@ -1,11 +1,11 @@
 """Retrieval: the place database (faiss), the paper's evaluation protocol, `results.json`.
 
 - `database.PlaceDatabase` — build / add / search / save / load (the only faiss user).
-- `describer` — the `Describer` contract and `load_describer(--method)`.
+- `describer` — the `Describer` contract (what a describer reads and returns).
 - `describe` — the one descriptor loop over a split's keyframes.
 - `protocol` — Recall@K against the builder's true matches, `evaluate_retrieval` (pure numpy).
 - `evaluate` — descriptors of a split → the results document (`evaluate_split`: the whole step).
-- `extract` / `recognizer` — saved descriptors; `PlaceRecognizer` (describe + query a database).
+- `extract` — descriptors of a split saved to a file (and a database).
 - `results` — the `results.json` layout, writer and validating reader.
 
 Names are imported lazily, so reading results (e.g. for a report) does not load faiss.
@@ -18,7 +18,6 @@ import importlib
 _EXPORTS = {
     "PlaceDatabase": "cgisnet.retrieval.database",
     "Describer": "cgisnet.retrieval.describer",
-    "load_describer": "cgisnet.retrieval.describer",
     "describe_keyframes": "cgisnet.retrieval.describe",
     "ProtocolConfig": "cgisnet.retrieval.evaluate",
     "evaluate_descriptors": "cgisnet.retrieval.evaluate",
@@ -27,8 +26,6 @@ _EXPORTS = {
     "recall_at_k": "cgisnet.retrieval.protocol",
     "evaluate_retrieval": "cgisnet.retrieval.protocol",
     "exact_search": "cgisnet.retrieval.protocol",
-    "PlaceRecognizer": "cgisnet.retrieval.recognizer",
-    "Match": "cgisnet.retrieval.recognizer",
     "extract_split": "cgisnet.retrieval.extract",
     "make_results": "cgisnet.retrieval.results",
     "write_results": "cgisnet.retrieval.results",

@@ -1,8 +1,8 @@
 """The describer contract: anything that turns keyframe clouds into global place descriptors.
 
-Every method the project evaluates (the references in `baselines`, CGiS-Net in `models.describer`,
-the learned baselines) implements `Describer`; extraction, evaluation, validation, `cgisnet query`
-and `PlaceRecognizer` only ever talk to this contract. `load_describer(spec)` turns a command-line
+Every method the project evaluates (`cgisnet.methods`: CGiS-Net and every baseline) implements
+`Describer`; extraction, evaluation, validation, `cgisnet query` and `PlaceRecognizer` only ever
+talk to this contract. `cgisnet.methods.registry.load_describer(spec)` turns a command-line
 `--method` into one.
 """
 
@@ -10,18 +10,14 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from cgisnet.io.cloud import Cloud
-from cgisnet.io.errors import InputError, MissingInputError
+from cgisnet.io.errors import InputError
 
 log = logging.getLogger(__name__)
-
-BUILTIN_METHODS = ("random", "histogram")
-
 
 INPUTS = ("clouds", "images", "points4096", "points8192", "keys")
 """What a describer reads (its `reads` attribute): the keyframe clouds (the default), the
@@ -74,47 +70,3 @@ def check_descriptors(x: np.ndarray, n: int, dim: int, name: str) -> np.ndarray:
     if not np.isfinite(x).all():
         raise InputError(f"describer {name!r} returned non-finite descriptors")
     return x
-
-
-def load_describer(spec: str | Path, device: str = "auto") -> Describer:
-    """The describer a `--method` names.
-
-    `"random"`: `RandomDescriptor` (chance level); `"histogram"`: `HistogramDescriptor` (colour +
-    geometry histograms, no learning); a `.npz` file is a SIFT + BoW vocabulary (`cgisnet
-    train-bow`, `cgisnet.baselines.sift_bow.load_sift_bow`); anything else is the path of a trained
-    checkpoint (CGiS-Net's stage 2 or the image NetVLAD baseline:
-    `cgisnet.models.describer.load_model_describer`), put on `device`.
-    """
-    text = str(spec)
-    if text == "random":
-        from cgisnet.baselines.random_descriptor import RandomDescriptor
-
-        return RandomDescriptor()
-    if text == "histogram":
-        from cgisnet.baselines.histogram import HistogramDescriptor
-
-        return HistogramDescriptor()
-    path = Path(text)
-    if not path.exists():
-        raise MissingInputError(
-            f"method {text!r}: no such checkpoint file (a method is one of "
-            f"{', '.join(BUILTIN_METHODS)}, a SIFT + BoW vocabulary (.npz) or the path of a "
-            "trained checkpoint)"
-        )
-    if path.suffix == ".npz":
-        from cgisnet.baselines.sift_bow import load_sift_bow
-
-        describer = load_sift_bow(path)
-        log.info("loaded %s (%d-d) from %s", describer.name, describer.dim, path)
-        return describer
-    from cgisnet.models.describer import load_model_describer
-    from cgisnet.models.device import resolve_device
-
-    describer = load_model_describer(path, resolve_device(device))
-    log.info("loaded %s (%d-d) from %s", describer.name, describer.dim, path)
-    return describer
-
-
-def is_checkpoint_spec(spec: str | Path) -> bool:
-    """Whether a `--method` names a checkpoint file (rather than a built-in method)."""
-    return str(spec) not in BUILTIN_METHODS

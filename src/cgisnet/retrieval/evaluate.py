@@ -12,7 +12,7 @@ import dataclasses
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +31,7 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class ProtocolConfig:
-    """How descriptors are turned into Recall@K (SPEC Part 2 F; Part 3 item 6)."""
+    """How descriptors are turned into Recall@K (docs/paper.md F; choice 6)."""
 
     ks: tuple[int, ...] = DEFAULT_KS
     """Ranks K at which Recall@K is reported (the paper reports 1, 2, 3)."""
@@ -244,3 +244,21 @@ class EvaluationSplit:
         )
         write_results(out, results)
         return results
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """What `cgisnet evaluate` (and `extract`, `query`) may be configured with."""
+
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+    """Recall ranks, the faiss index and its search parameters."""
+    batch_size: int = 16
+    """Clouds read and handed to the describer at a time."""
+
+    def __post_init__(self) -> None:
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+
+
+PRESETS = {"default": EvaluateConfig()}
+"""`cgisnet evaluate`, `extract` and `query` start from `default`."""

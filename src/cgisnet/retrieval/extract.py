@@ -94,6 +94,19 @@ def extract_split(
     return Extraction(keys, x, per_cloud, size)
 
 
+def extraction_line(
+    done: Extraction, describer: Describer, split: str, out: Path, database: Path | None
+) -> str:
+    """One line: method, keyframes, dimension, time per cloud, where the file (and database) went."""
+    line = (
+        f"{describer.name}: {len(done.keys)} {split} keyframes, {describer.dim}-d, "
+        f"{1000 * done.seconds_per_cloud:.2f} ms per cloud -> {out}"
+    )
+    if done.database_size is not None:
+        line += f"; database of {done.database_size} places -> {database}"
+    return line
+
+
 def check_database_target(folder: Path) -> None:
     """Refuse a `--database` folder that saving would refuse to replace: anything there but an
     empty folder or a place database (a user's folder is never deleted, `io.atomic_folder`)."""

@@ -1,4 +1,4 @@
-"""Recall@K of rankings against the builder's ground truth (SPEC Part 2 F, Part 3 item 6), in numpy.
+"""Recall@K of rankings against the builder's ground truth (docs/paper.md F, choice 6), in numpy.
 
 Which keyframes form the database and which database entries are correct for a query is decided
 once, by the builder (`cgisnet.scannetpr.ground_truth`: greedy 3 m database, same scan and < 3 m),

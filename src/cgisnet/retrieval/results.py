@@ -268,3 +268,16 @@ def top1_failures(results: dict) -> dict[str, int]:
         else:
             counts["other_scene"] += 1
     return counts
+
+
+def results_line(results: dict, path: Path) -> str:
+    """One line: method, R@1/R@2/R@3 in percent, database / query counts, where it went."""
+    recall = results["recall_at_k"]
+    rs = " ".join(
+        f"R@{k} {100 * recall[str(k)]:.2f}%" for k in (1, 2, 3) if recall.get(str(k)) is not None
+    )
+    counts = results["counts"]
+    return (
+        f"{results['method']} on {results['dataset']['split']}: {rs} "
+        f"({counts['database']} database, {counts['queries']} queries) -> {path}"
+    )

@@ -25,10 +25,6 @@ class ImportConfig:
     """Quality of colour images that must be re-encoded (a source JPEG is copied byte for byte)."""
     tum_max_dt_s: float = 0.02
     """TUM: largest time difference when associating colour, depth and pose, seconds."""
-    overwrite: bool = False
-    """Re-import even if the output scan is already complete."""
-    progress: bool = True
-    """Show a tqdm progress bar over the frames."""
     fusion: FusionConfig = field(default_factory=FusionConfig)
     """How the reconstruction is fused from the imported frames."""
 
@@ -43,3 +39,7 @@ class ImportConfig:
             raise ValueError(f"scan_id must be a plain folder name, got {self.scan_id!r}")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
+
+
+PRESETS = {"default": ImportConfig()}
+"""`cgisnet import-rgbd` starts from `default` (every field can be changed with `--set`)."""

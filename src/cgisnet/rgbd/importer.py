@@ -130,10 +130,16 @@ def _rel(path: Path | None, root: Path) -> str | None:
         return str(path)
 
 
-def import_rgbd(source: Path, out_root: Path, config: ImportConfig | None = None) -> ImportSummary:
+def import_rgbd(
+    source: Path,
+    out_root: Path,
+    config: ImportConfig | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> ImportSummary:
     """Import the sequence at `source` into `out_root/<scan_id>/`; returns the summary.
 
-    A complete earlier import (its `import.json` exists) is left alone unless `config.overwrite`.
+    A complete earlier import (its `import.json` exists) is left alone unless `overwrite`; `progress` shows a bar over the frames.
     """
     t0 = time.perf_counter()
     config = ImportConfig() if config is None else config
@@ -141,7 +147,7 @@ def import_rgbd(source: Path, out_root: Path, config: ImportConfig | None = None
     scan_id = config.scan_id or default_scan_id(source)
     scan_dir = Path(out_root) / scan_id
     done = read_finished(scan_dir)
-    if done is not None and not config.overwrite:
+    if done is not None and not overwrite:
         summary = ImportSummary.from_json(scan_dir, done.get("summary", {}), already_done=True)
         log.info(summary.line())
         return summary
@@ -159,7 +165,7 @@ def import_rgbd(source: Path, out_root: Path, config: ImportConfig | None = None
     prepare_scan_dir(scan_dir, source)
     fusion = VoxelFusion(config.fusion, depth_intr, color_intr, invert_pose(seq.color_to_depth))
     records, skipped, reasons = _import_frames(
-        frames, seq, source, scan_dir, fusion, (color_size, depth_size), config
+        frames, seq, source, scan_dir, fusion, (color_size, depth_size), config, progress
     )
     if not records:
         shutil.rmtree(scan_dir)
@@ -211,11 +217,11 @@ def import_rgbd(source: Path, out_root: Path, config: ImportConfig | None = None
     return summary
 
 
-def _import_frames(frames, seq, source: Path, scan_dir: Path, fusion, sizes, config):
+def _import_frames(frames, seq, source: Path, scan_dir: Path, fusion, sizes, config, progress):
     """Write every usable frame into the scan and fuse it; (records, skipped, reasons)."""
     color_size, depth_size = sizes
     records, skipped, reasons = [], [], Counter()
-    bar = tqdm(frames, desc=f"import {scan_dir.name}", unit="frame", disable=not config.progress)
+    bar = tqdm(frames, desc=f"import {scan_dir.name}", unit="frame", disable=not progress)
     for f in bar:
         try:
             color, depth_mm, copy = _load_frame(f, seq, color_size, depth_size)

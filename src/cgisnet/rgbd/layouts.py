@@ -90,7 +90,7 @@ def detect_layout(root: Path) -> str:
 
 
 def read_images_depth_poses(root: Path) -> RGBDSequence:
-    """The `images/ depth/ poses.txt K.txt` layout (e.g. ../shared/data/hololens-office)."""
+    """The `images/ depth/ poses.txt K.txt` layout (e.g. the HoloLens office sequence)."""
     images = sorted(p for p in (root / "images").iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     if not images:
         raise FormatError(root / "images", "files", "colour images (*.jpg, *.jpeg, *.png)", "none")

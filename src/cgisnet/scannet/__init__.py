@@ -17,6 +17,7 @@ from cgisnet.scannet.export import (
     write_intrinsics,
     write_matrix_txt,
 )
+from cgisnet.scannet.frame import Frame
 from cgisnet.scannet.info import ScanInfo, read_info, write_info
 from cgisnet.scannet.labels import (
     BENCHMARK_CLASS_NAMES,
@@ -43,7 +44,7 @@ from cgisnet.scannet.labels import (
 from cgisnet.scannet.mesh import read_mesh_vertices, write_mesh_ply
 from cgisnet.scannet.reconstruction import Reconstruction, ScanFiles
 from cgisnet.scannet.root import ScanNetRoot, is_scan_dir
-from cgisnet.scannet.scan import Frame, Scan
+from cgisnet.scannet.scan import Scan
 from cgisnet.scannet.sens import (
     SensFrame,
     SensHeader,

@@ -1,6 +1,6 @@
 """Semantic labels: the raw-category → NYU40 table, per-vertex NYU40 ids, and the ScanNet-20 set.
 
-CGiS-Net trains on the ScanNet-20 benchmark classes (SPEC Part 2, B.1): NYU40 ids outside
+CGiS-Net trains on the ScanNet-20 benchmark classes (docs/paper.md B.1): NYU40 ids outside
 `BENCHMARK_NYU40_IDS` become 0 (ignored); training targets are the index in the sorted 20-set,
 -1 for ignored.
 """

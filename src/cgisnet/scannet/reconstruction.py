@@ -3,8 +3,8 @@ account of those labels (`label_audit.LabelAudit`: where they came from, how man
 how many of those map to nothing).
 
 Label sources, in order (the one place this order is written): the over-segmentation + aggregation
-JSON of the requested resolution with the raw-category table (the official CGiS-Net route, SPEC
-Part 2 B.1), then `<scan>_vh_clean_2.labels.ply` (the low-res mesh's vertices: used directly on that
+JSON of the requested resolution with the raw-category table (the official CGiS-Net route,
+docs/paper.md B.1), then `<scan>_vh_clean_2.labels.ply` (the low-res mesh's vertices: used directly on that
 mesh, carried to the high-res mesh by nearest vertex). With `allow_nonfinite` (the builder, which
 drops and counts them) vertices with NaN coordinates are kept and labels are carried to the finite
 ones only.

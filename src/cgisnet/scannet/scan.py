@@ -14,7 +14,6 @@ from __future__ import annotations
 import functools
 import logging
 from collections.abc import Iterator
-from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
@@ -24,36 +23,17 @@ from cgisnet.geometry import Intrinsics, is_valid_pose
 from cgisnet.io.errors import FormatError
 from cgisnet.scannet import export
 from cgisnet.scannet.cameras import check_image_size, export_camera, sens_cameras
+from cgisnet.scannet.frame import Frame
 from cgisnet.scannet.info import ScanInfo, read_info
 from cgisnet.scannet.labels import LabelMap, find_label_map, load_label_map
 from cgisnet.scannet.reconstruction import Reconstruction, ScanFiles, load_reconstruction
-from cgisnet.scannet.sens_format import COLOR_JPEG, COLOR_PNG, SensFrame, depth_to_mm
+from cgisnet.scannet.sens_format import COLOR_JPEG, COLOR_PNG
+from cgisnet.scannet.sens_frame import SensFrame, depth_to_mm
 from cgisnet.scannet.sens_reader import SensReader
 from cgisnet.scannet.sens_writer import info_from_header
 from cgisnet.scannet.splits import scene_id_of
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class Frame:
-    """One RGB-D frame with its camera-to-world pose."""
-
-    index: int
-    """Frame number (the `.sens` index; export file names use it too)."""
-    color: np.ndarray
-    """Colour, uint8 (Hc, Wc, 3) RGB."""
-    depth_mm: np.ndarray
-    """Depth, uint16 (Hd, Wd) millimetres, 0 = missing."""
-    pose: np.ndarray
-    """Camera-to-world, float64 (4, 4); may hold -inf when `valid` is False."""
-    valid: bool
-    """Whether `pose` is a finite rigid transform (never use the pose of an invalid frame)."""
-
-    @property
-    def depth_m(self) -> np.ndarray:
-        """Depth in metres, float32 (0 = missing)."""
-        return self.depth_mm.astype(np.float32) / np.float32(1000.0)
 
 
 class Scan:

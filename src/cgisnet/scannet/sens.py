@@ -5,10 +5,9 @@ from cgisnet.scannet.sens_format import (
     COLOR_COMPRESSION,
     DEPTH_COMPRESSION,
     SENS_VERSION,
-    SensFrame,
     SensHeader,
-    depth_to_mm,
 )
+from cgisnet.scannet.sens_frame import SensFrame, depth_to_mm
 from cgisnet.scannet.sens_reader import SensReader
 from cgisnet.scannet.sens_writer import export_sens, info_from_header, timestamp_us, write_sens
 

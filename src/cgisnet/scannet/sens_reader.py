@@ -19,13 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from cgisnet.io.errors import FormatError
-from cgisnet.scannet.sens_format import (
-    FRAME_HEADER_STRUCT,
-    SensFrame,
-    SensHeader,
-    is_valid_tail,
-    read_header,
-)
+from cgisnet.scannet.sens_format import FRAME_HEADER_STRUCT, SensHeader, is_valid_tail, read_header
+from cgisnet.scannet.sens_frame import SensFrame
 
 log = logging.getLogger(__name__)
 

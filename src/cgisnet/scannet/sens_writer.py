@@ -22,11 +22,10 @@ from cgisnet.scannet.sens_format import (
     DEPTH_ZLIB_USHORT,
     FRAME_HEADER_STRUCT,
     U64,
-    SensFrame,
     SensHeader,
-    depth_to_mm,
     pack_header,
 )
+from cgisnet.scannet.sens_frame import SensFrame, depth_to_mm
 from cgisnet.scannet.sens_reader import SensReader
 
 log = logging.getLogger(__name__)

@@ -8,6 +8,7 @@ Everything after the build reads these artifacts through `cgisnet.io.artifacts`.
 """
 
 from cgisnet.scannetpr.config import BuildConfig
-from cgisnet.scannetpr.pipeline import BuildError, BuildReport, run_build
+from cgisnet.scannetpr.pipeline import run_build
+from cgisnet.scannetpr.scan_runs import BuildError, BuildReport
 
 __all__ = ["BuildConfig", "BuildError", "BuildReport", "run_build"]

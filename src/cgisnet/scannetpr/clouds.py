@@ -20,11 +20,12 @@ import shutil
 import stat
 from pathlib import Path
 
-from cgisnet.io.artifacts import RECORD_FORMAT, check_scan_record
+from cgisnet.io.artifacts import RECORD_FORMAT
 from cgisnet.io.errors import CgisnetError, FormatError
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import read_json_or_none, write_json
 from cgisnet.io.layout import POINT_KINDS, BuildLayout
+from cgisnet.io.scan_record import check_scan_record
 from cgisnet.scannet.label_audit import UNMAPPED_WARN_FRACTION, LabelAudit
 from cgisnet.scannet.splits import scene_id_of
 from cgisnet.scannetpr.config import BuildConfig

@@ -1,4 +1,4 @@
-"""The ScanNetPR builder's configuration (SPEC Part 2 E/F, Part 3 items 1-3, 6)."""
+"""The ScanNetPR builder's configuration (docs/paper.md E/F, choices 1-3, 6)."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ SEGMENTATION_SPLITS = ("train", "val")
 class BuildConfig:
     """Everything that changes what `cgisnet build` writes.
 
-    Defaults reproduce the authors' generator (SPEC E.2-E.4, F.1); `crop="visible"` and
-    `keyframe_rotation_deg` are this project's additions (SPEC Part 3 items 1, 2).
+    Defaults reproduce the authors' generator (docs/paper.md E.2-E.4, F.1); `crop="visible"` and
+    `keyframe_rotation_deg` are this project's additions (docs/paper.md choices 1, 2).
     """
 
     crop: Literal["official", "visible"] = "official"
@@ -45,7 +45,7 @@ class BuildConfig:
     segmentation_frames: bool = True
     """Also store the cloud of every usable candidate frame of the train and val scans (not only
     the keyframes): stage 1 trains on them, as the official stage 1 trains on every 15th frame
-    (SPEC B.2, E.6). Places (tuples, evaluation) are the keyframes either way."""
+    (docs/paper.md B.2, E.6). Places (tuples, evaluation) are the keyframes either way."""
     keyframe_images: bool = True
     """Also keep each keyframe's colour image (what the image baselines, SIFT + BoW and NetVLAD,
     read) as `images/<scan>/<frame:06d>.jpg`: the source's JPEG bytes unchanged, or a lossless
@@ -122,3 +122,7 @@ class BuildConfig:
         the 2 m / 4 m / 3 m thresholds re-runs only the cheap split-level steps."""
         skip = {"positive_m", "negative_m", "database_m", "success_m"}
         return {k: v for k, v in self.to_dict().items() if k not in skip}
+
+
+PRESETS = {"official": BuildConfig(), "visible": BuildConfig(crop="visible")}
+"""The authors' generator (docs/paper.md E.2–E.4, F.1), and the true-view crop (choice 1)."""

@@ -1,6 +1,6 @@
 """Keyframe clouds cut out of a scan's reconstruction: the `official` and `visible` recipes.
 
-Both recipes end the same way (SPEC E.2 steps 4-5): a sphere of `sphere_radius_m` about the centroid
+Both recipes end the same way (docs/paper.md E.2 steps 4-5): a sphere of `sphere_radius_m` about the centroid
 of the first crop, then a `grid_m` grid (barycentre, mean colour, majority label). They differ in
 the first crop, made in the camera frame (x right, y down, z forward, metres):
 - `official`: the axis-aligned box of the back-projected depth map; everything inside it is kept
@@ -37,7 +37,7 @@ class FrameCloud:
     centroid_camera: np.ndarray
     """(3,) float64 mean of `points_camera`."""
     centroid_world: np.ndarray
-    """(3,) float64 `centroid_camera` mapped by the pose (the place position, SPEC F.2)."""
+    """(3,) float64 `centroid_camera` mapped by the pose (the place position, docs/paper.md F.2)."""
     num_first_crop: int
     """Points of the reconstruction in the first crop (box or visible set)."""
     num_sphere: int

@@ -1,4 +1,4 @@
-"""Evaluation ground truth (SPEC F.1): the greedy per-scan database, the queries, true matches.
+"""Evaluation ground truth (docs/paper.md F.1): the greedy per-scan database, the queries, true matches.
 
 Per scan, in keyframe order: the first keyframe joins the database; a later one joins iff its world
 centroid is >= `database_m` from every database entry of the same scan. Every other keyframe is a

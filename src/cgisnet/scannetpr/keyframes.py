@@ -1,4 +1,4 @@
-"""Keyframe selection (SPEC E.3, Part 3 item 2).
+"""Keyframe selection (docs/paper.md E.3, choice 2).
 
 Candidates are taken in frame order. The first usable candidate is a keyframe; a later one is a
 keyframe iff, compared with the last *kept* keyframe, its cloud's world centroid moved more than

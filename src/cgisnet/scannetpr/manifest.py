@@ -11,11 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.io.artifacts import MANIFEST_FORMAT, SEGMENTATION_FORMAT, read_scan_record
+from cgisnet.io.artifacts import MANIFEST_FORMAT, SEGMENTATION_FORMAT
 from cgisnet.io.errors import InputError
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import json_bytes, write_if_changed
 from cgisnet.io.layout import BuildLayout, keyframe_id
+from cgisnet.io.scan_record import read_scan_record
 from cgisnet.scannetpr.clouds import damaged_clouds
 from cgisnet.scannetpr.config import SEGMENTATION_SPLITS, BuildConfig
 from cgisnet.scannetpr.ground_truth import ground_truth_document

@@ -4,51 +4,21 @@ pool (optionally one shard of the scans), then the split-level steps and the man
 from __future__ import annotations
 
 import logging
-from concurrent.futures import as_completed
-from dataclasses import dataclass, field
 from pathlib import Path
 
-from tqdm import tqdm
-
-from cgisnet.io.errors import InputError
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import json_bytes, read_json_or_none, write_if_changed
 from cgisnet.io.layout import BuildLayout
-from cgisnet.io.workers import worker_pool
-from cgisnet.scannetpr.clouds import build_scan, damaged_clouds, is_up_to_date, scan_inputs
+from cgisnet.scannetpr.clouds import is_up_to_date, scan_inputs
 from cgisnet.scannetpr.config import SEGMENTATION_SPLITS, BuildConfig
 from cgisnet.scannetpr.fingerprint import tree_fingerprint
 from cgisnet.scannetpr.lock import BuildLock
 from cgisnet.scannetpr.manifest import finish_build
+from cgisnet.scannetpr.scan_runs import BuildError, BuildReport, ScanRun
 
 log = logging.getLogger(__name__)
 
 SPLIT_ORDER = ("train", "val", "test", "unsplit")
-
-
-class BuildError(InputError):
-    """The build cannot start (no scans, a conflicting output folder, a bad argument)."""
-
-
-@dataclass
-class BuildReport:
-    """What one run did."""
-
-    complete: bool
-    """True when every selected scan has its record and the manifest is written."""
-    built: list[str] = field(default_factory=list)
-    """Scans (re)built by this run."""
-    up_to_date: list[str] = field(default_factory=list)
-    """Scans whose record was already current."""
-    pending: list[str] = field(default_factory=list)
-    """Selected scans still without a record (other shards' work)."""
-    written: list[str] = field(default_factory=list)
-    """Split-level artifacts this run (re)wrote."""
-    manifest: dict | None = None
-
-    @property
-    def nothing_to_do(self) -> bool:
-        return self.complete and not self.built and not self.written
 
 
 def discover(scans_root: Path) -> tuple[dict[str, Path], dict[str, list[str]], Path | None]:
@@ -214,7 +184,7 @@ def run_build(
             frames_for = set()
             if cfg.segmentation_frames:  # (a release holds its keyframes' clouds only)
                 frames_for = {s for split in SEGMENTATION_SPLITS for s in splits.get(split, [])}
-            run = _ScanRun(dirs, out, cfg, tsv, frames_for, lock.fds)
+            run = ScanRun(dirs, out, cfg, tsv, frames_for, lock.fds)
             report = run.build(mine, workers, overwrite, progress)
             run.rebuild_damaged(mine, report)
         done = set(report.built) | set(report.up_to_date)
@@ -244,71 +214,3 @@ def _import_release(dirs, mine, out, cfg, overwrite, release_centroids, progress
         {s: dirs[s] for s in mine}, out, cfg, overwrite, release_centroids, progress
     )
     return BuildReport(complete=False, built=built, up_to_date=sorted(set(mine) - set(built)))
-
-
-@dataclass
-class _ScanRun:
-    """The per-scan step over some scans, in this process or in a pool of workers."""
-
-    dirs: dict[str, Path]
-    out: Path
-    cfg: BuildConfig
-    tsv: Path | None
-    frames_for: set[str]
-    lock_fds: list[int]
-    """The build's locks, held open by every worker too (`io.workers`)."""
-
-    def _args(self, scan: str, force: bool) -> tuple:
-        return (self.dirs[scan], self.out, self.cfg, self.tsv, force, scan in self.frames_for)
-
-    def build(self, scans: list[str], workers: int, force: bool, progress: bool) -> BuildReport:
-        report = BuildReport(complete=False)
-        bar = tqdm(total=len(scans), desc="build scans", unit="scan", disable=not progress)
-
-        def done(scan_id: str, record: dict) -> None:
-            (report.built if record["built"] else report.up_to_date).append(scan_id)
-            bar.set_postfix_str(f"{scan_id}: {len(record.get('keyframes', []))} keyframes")
-            bar.update()
-
-        if workers <= 1 or len(scans) <= 1:
-            for s in scans:
-                done(s, build_scan(*self._args(s, force)))
-        else:
-            with worker_pool(workers, self.lock_fds) as pool:
-                futures = {pool.submit(build_scan, *self._args(s, force)): s for s in scans}
-                for fut in as_completed(futures):
-                    done(futures[fut], fut.result())
-        bar.close()
-        report.built.sort()
-        report.up_to_date.sort()
-        return report
-
-    def damaged(self, scans: list[str]) -> list[str]:
-        """Scans whose record lists a file (cloud, keyframe image, baseline cloud) that is not on
-        disk as written."""
-        layout = BuildLayout(self.out)
-        return [
-            s
-            for s in scans
-            if damaged_clouds(self.out, read_json_or_none(layout.scan_record(s)) or {})
-        ]
-
-    def rebuild_damaged(self, scans: list[str], report: BuildReport) -> None:
-        """Before the manifest: rebuild (once) every scan whose files are not as recorded."""
-        damaged = self.damaged(scans)
-        if not damaged:
-            return
-        log.warning(
-            "%d scan(s) list files missing or changed on disk, rebuilding: %s",
-            len(damaged),
-            ", ".join(damaged),
-        )
-        self.build(damaged, 1, force=True, progress=False)
-        report.built = sorted(set(report.built) | set(damaged))
-        report.up_to_date = [s for s in report.up_to_date if s not in damaged]
-        still = self.damaged(damaged)
-        if still:
-            raise BuildError(
-                f"{self.out}: the files of {', '.join(still)} are missing again after a "
-                "rebuild; is another process writing into this folder?"
-            )

@@ -1,4 +1,4 @@
-"""Reading the authors' released ScanNetPR folder (SPEC E.5, Part 3 item 8) into our records.
+"""Reading the authors' released ScanNetPR folder (docs/paper.md E.5, choice 8) into our records.
 
 Release layout per scan: `scans/<scan>/input_pcd_0mean/<scan>_<i>_sub.ply` (keyframe clouds,
 camera frame, zero-meaned; properties x y z float32, red green blue uint8, class int32),
@@ -9,7 +9,7 @@ and, where the release has them, the colour frames `scans/<scan>/color/<i>.jpg`:
 `images_unreadable`, with why in `image_detail`).
 
 A keyframe's place position is the world centroid of its *un-meaned* cloud mapped by pose i
-(SPEC F.2). Without `input_pcd/` that position cannot be recovered — the zero-meaned files keep only
+(docs/paper.md F.2). Without `input_pcd/` that position cannot be recovered — the zero-meaned files keep only
 the shape — so the 2 m / 4 m pairs, the 3 m database and the success rule cannot be reproduced.
 Then the reader stops with that explanation, unless `centroid_fallback="camera"` asks it to use the
 camera centre instead (an approximation, recorded per keyframe as `centroid_source`).

@@ -1,4 +1,4 @@
-"""Training place tuples (SPEC E.4): positives and negatives per keyframe, within each scan.
+"""Training place tuples (docs/paper.md E.4): positives and negatives per keyframe, within each scan.
 
 Using world centroids: j is a positive of k iff same scan, j != k and distance < `positive_m`;
 a negative iff same scan and distance > `negative_m` (strict; between the two is neither).

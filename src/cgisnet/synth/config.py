@@ -167,3 +167,7 @@ def tiny_config(**overrides) -> SynthConfig:
         invalid_pose_fraction=0.08,
     )
     return dataclasses.replace(base, **overrides)
+
+
+PRESETS: dict[str, SynthConfig] = {"default": SynthConfig(), "tiny": tiny_config()}
+"""`cgisnet synth` starts from `default`; `tiny` is the tests' few-second world."""
