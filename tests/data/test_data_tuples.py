@@ -146,3 +146,30 @@ def test_too_few_scenes_and_bad_documents():
     with pytest.raises(FormatError, match="keyframe indices") as e:
         PlaceTuples.from_doc(raw, "tuples/train.json")
     assert "tuples/train.json" in str(e.value)
+
+
+def test_the_official_rule_draws_no_rescan_and_its_same_scan_negative_is_over_4_m_away():
+    """The paper's rule (no rescan negatives): a tuple's negatives never come from another scan
+    of the anchor's room, and the one same-scan negative lies > 4 m from the anchor (distances
+    measured here from the keyframes' positions, not taken from the sampler's lists)."""
+    rng = np.random.default_rng(7)
+    scans, where = [], {}
+    for sc in range(4):
+        for k in range(3):  # three scans of every room: plenty of rescans to (wrongly) draw from
+            xyz = np.zeros((10, 3))
+            xyz[:, 0] = np.arange(10) * 0.9
+            xyz[:, 1] = rng.normal(0, 0.05, 10)
+            scan = f"scene{sc:04d}_{k:02d}"
+            frames = list(range(0, 150, 15))
+            scans.append(ScanKeyframes(scan, f"scene{sc:04d}", frames, xyz))
+            where.update({f"{scan}/{f}": xyz[i] for i, f in enumerate(frames)})
+    doc = PlaceTuples.from_doc(tuples_document("train", scans, 2.0, 4.0))
+    s = TupleSampler(doc, TupleConfig(seed=1))
+    assert s.cfg.rescan_negatives == 0
+    for t in draws(s, epochs=4):
+        a = t.anchor
+        for n in t.negatives:
+            if s.scan_of[n] == s.scan_of[a]:
+                assert np.linalg.norm(where[s.keys[n]] - where[s.keys[a]]) > 4.0
+            else:
+                assert s.keys[n].split("_")[0] != s.keys[a].split("_")[0]  # another room

@@ -48,7 +48,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("cgisnet.cli.evaluate", "the paper's protocol -> results.json"),
     "query": ("cgisnet.cli.query", "top-k places of a cloud from a saved database"),
     "demo": ("cgisnet.cli.demo", "run the whole pipeline on a generated world"),
-    "bench": ("cgisnet.cli.bench", "the pipeline at benchmark scale, writes docs/results.md"),
+    "bench": ("cgisnet.cli.bench", "the pipeline at benchmark scale (results document)"),
+    "study": ("cgisnet.cli.study", "the data-scaling study: the pipeline at growing train sets"),
     "report": ("cgisnet.cli.report", "tables, plots and figures from results.json"),
 }
 

@@ -18,6 +18,10 @@ class PipelineConfig:
     build: BuildConfig = field(default_factory=BuildConfig)
     """The ScanNetPR build (crop recipe, keyframe rule, …); the point baselines' clouds are made
     only when a baseline of the run reads them."""
+    train_rooms: int | None = None
+    """Build only the first N rooms (scenes, by id) of the train split; the val and test splits
+    stay whole (the data-scaling study trains on growing N with fixed val and test rooms).
+    None: every train room."""
     workers: int = 2
     """Processes for world generation and the build (results do not depend on it)."""
     device: str = "auto"
@@ -49,6 +53,8 @@ class PipelineConfig:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
         if not self.splits:
             raise ValueError("splits must name at least one split")
+        if self.train_rooms is not None and self.train_rooms < 1:
+            raise ValueError(f"train_rooms must be >= 1 or null, got {self.train_rooms}")
 
 
 DEMO = PipelineConfig(

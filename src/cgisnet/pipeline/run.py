@@ -23,7 +23,8 @@ from cgisnet.pipeline.training import (
 from cgisnet.report.results_doc import write_results_doc
 from cgisnet.report.write import write_report
 from cgisnet.retrieval.results import read_results
-from cgisnet.scannetpr.pipeline import run_build
+from cgisnet.scannet.splits import scene_id_of
+from cgisnet.scannetpr.pipeline import discover, run_build
 from cgisnet.scannetpr.summary import format_summary
 from cgisnet.synth.world import generate_world
 
@@ -59,7 +60,15 @@ def run_pipeline(cfg: PipelineConfig, out: Path, scans: Path | None = None) -> d
         build_cfg = replace(
             cfg.build, points4096="points4096" in kinds, points8192="points8192" in kinds
         )
-        report = run_build(world, build, build_cfg, workers=cfg.workers)
+        selected, split_of = train_subset(world, cfg.train_rooms)
+        report = run_build(
+            world,
+            build,
+            build_cfg,
+            selected_splits=selected,
+            split_of=split_of,
+            workers=cfg.workers,
+        )
         log.info("%s", format_summary(report, build))
     checkpoints = train_cgisnet(cfg, out, build, runs, steps)
     trained = train_baselines(cfg, out, build, baselines, steps)
@@ -83,6 +92,25 @@ def run_pipeline(cfg: PipelineConfig, out: Path, scans: Path | None = None) -> d
         "cpu_seconds": steps.cpu_seconds,
         "report": report_md,
     }
+
+
+UNUSED_SPLIT = "unused"
+"""Where `train_rooms` puts the train rooms it leaves out (a split the build does not build)."""
+
+
+def train_subset(world: Path, rooms: int | None) -> tuple[list[str] | None, dict[str, str]]:
+    """(splits to build, scan → split overrides) that keep the first `rooms` train scenes of
+    `world` (all when None); a world with fewer train rooms is a ConfigError."""
+    if rooms is None:
+        return None, {}
+    _, splits, _ = discover(world)
+    train = sorted(splits.get("train", []))
+    scenes = sorted({scene_id_of(s) for s in train})
+    if len(scenes) < rooms:
+        raise ConfigError(f"train_rooms {rooms}: {world} has {len(scenes)} train rooms")
+    kept = set(scenes[:rooms])
+    left_out = {s: UNUSED_SPLIT for s in train if scene_id_of(s) not in kept}
+    return [s for s in ("train", "val", "test") if s in splits], left_out
 
 
 def _evaluate(

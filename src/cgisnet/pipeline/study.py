@@ -1,0 +1,106 @@
+"""The data-scaling study: one world, fixed val and test rooms, the pipeline on growing train sets.
+
+`run_study(cfg, out)` generates the study's world once (`out/world`), then runs the pipeline
+(`cfg.run`: build, stage 1, stage 2, the baselines, evaluation on every split) for each size of
+`cfg.train_rooms` into `out/rooms_NNN`, keeping only the first N train rooms of the world
+(`PipelineConfig.train_rooms`); the val and test rooms are the same for every size. Every step of
+every size is the pipeline's (idempotent), so a killed study started again resumes where it
+stopped; `out/study.json` records, after each size, its wall and CPU seconds per step and its
+results. The study's document (`report.study_doc`) is written at the end, and after each size
+with what is there so far.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from cgisnet.io.jsonio import read_json_or_none, write_json
+from cgisnet.pipeline.config import BENCH, PipelineConfig
+from cgisnet.pipeline.run import run_pipeline
+from cgisnet.pipeline.steps import cpu_seconds
+from cgisnet.synth.config import SynthConfig
+from cgisnet.synth.world import generate_world
+
+log = logging.getLogger(__name__)
+
+STUDY_FILE = "study.json"
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """What the data-scaling study trains and where its document goes."""
+
+    world: SynthConfig = field(default_factory=SynthConfig)
+    """The study's world: enough train rooms for the largest size, and the fixed val and test
+    rooms (one scan each by the world's defaults)."""
+    train_rooms: tuple[int, ...] = (12, 25, 50, 100)
+    """Train-set sizes (rooms), each a pipeline run of its own, in this order."""
+    run: PipelineConfig = field(default_factory=lambda: BENCH)
+    """The pipeline run of one size (its `world` and `train_rooms` are the study's)."""
+    results_md: Path | None = Path("docs/results.md")
+    """The study's document (tables, plots beside it in `images/`); None: none."""
+    title: str = "study"
+    """Name of the study in its log lines."""
+
+    def __post_init__(self) -> None:
+        if not self.train_rooms or any(n < 1 for n in self.train_rooms):
+            raise ValueError(f"train_rooms must be sizes >= 1, got {self.train_rooms}")
+        if len(set(self.train_rooms)) != len(self.train_rooms):
+            raise ValueError(f"train_rooms must be distinct, got {self.train_rooms}")
+
+
+def size_folder(out: Path, rooms: int) -> Path:
+    return out / f"rooms_{rooms:03d}"
+
+
+def run_study(cfg: StudyConfig, out: Path) -> dict:
+    """Every size of the study in turn (see the module docstring); returns the study record."""
+    from cgisnet.report.study_doc import write_study_doc
+
+    out = Path(out)
+    world = out / "world"
+    record = read_json_or_none(out / STUDY_FILE) or {"sizes": {}}
+    start = time.perf_counter()
+    log.info("%s: world of %d rooms -> %s", cfg.title, cfg.world.scenes, world)
+    generate_world(replace(cfg.world, workers=cfg.run.workers), world)
+    for rooms in cfg.train_rooms:
+        run = replace(cfg.run, train_rooms=rooms, results_md=None, title=f"{cfg.title} {rooms}")
+        t0, c0 = time.perf_counter(), cpu_seconds()
+        done = run_pipeline(run, size_folder(out, rooms), world)
+        runs = record["sizes"].get(str(rooms), {}).get("runs", [])
+        # Every completed invocation of this size; a re-run skips what is done (its steps then
+        # take seconds), so the sums are the work this size took.
+        runs.append(
+            {
+                "seconds": done["seconds"],
+                "cpu_seconds": done["cpu_seconds"],
+                "wall_s": time.perf_counter() - t0,
+                "cpu_s": cpu_seconds() - c0,
+            }
+        )
+        record["sizes"][str(rooms)] = {
+            "folder": size_folder(out, rooms).name,
+            "results": {
+                split: {m: str(Path(p).relative_to(out)) for m, p in methods.items()}
+                for split, methods in done["results"].items()
+            },
+            "runs": runs,
+        }
+        write_json(out / STUDY_FILE, record)
+        log.info(
+            "%s: %d train rooms done in %.0f s (this run)",
+            cfg.title,
+            rooms,
+            time.perf_counter() - t0,
+        )
+        if cfg.results_md is not None:
+            write_study_doc(cfg, out, record)
+    log.info("%s: done in %.0f s -> %s", cfg.title, time.perf_counter() - start, out / STUDY_FILE)
+    return record
+
+
+PRESETS: dict[str, StudyConfig] = {"default": StudyConfig()}
+"""`cgisnet study` starts from `default`."""
