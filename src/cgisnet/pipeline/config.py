@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cgisnet.report.write import ReportConfig
 from cgisnet.scannetpr.config import BuildConfig
 from cgisnet.synth.config import SynthConfig
 
@@ -43,6 +44,8 @@ class PipelineConfig:
     """Methods that need no training, evaluated after CGiS-Net."""
     splits: tuple[str, ...] = ("test",)
     """Splits every method is evaluated on (the report shows the first)."""
+    report: ReportConfig = field(default_factory=ReportConfig)
+    """What the report of the first split draws (figures, query pages and their thumbnails)."""
     results_md: Path | None = None
     """Where to write the results document (recalls per split, curves, failures); None: none."""
     title: str = "demo"

@@ -75,7 +75,7 @@ def run_pipeline(cfg: PipelineConfig, out: Path, scans: Path | None = None) -> d
     methods = {**trained, **checkpoints, **{name: name for name in cfg.references}}
     results = _evaluate(cfg, out, build, methods, steps)
     with steps("report"):
-        report_md = write_report(list(results[cfg.splits[0]].values()), out / "report")
+        report_md = write_report(list(results[cfg.splits[0]].values()), out / "report", cfg.report)
     if cfg.results_md is not None:
         with steps("results document"):
             write_results_doc(

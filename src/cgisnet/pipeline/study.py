@@ -18,6 +18,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from cgisnet.io.jsonio import read_json_or_none, write_json
+from cgisnet.methods.registry import get_method
 from cgisnet.pipeline.config import BENCH, PipelineConfig
 from cgisnet.pipeline.run import run_pipeline
 from cgisnet.pipeline.steps import cpu_seconds
@@ -40,6 +41,13 @@ class StudyConfig:
     """Train-set sizes (rooms), each a pipeline run of its own, in this order."""
     run: PipelineConfig = field(default_factory=lambda: BENCH)
     """The pipeline run of one size (its `world` and `train_rooms` are the study's)."""
+    transfer_scans: tuple[Path, ...] = ()
+    """ScanNet-layout folders of other data (e.g. an imported real RGB-D sequence,
+    `cgisnet import-rgbd`) on which the largest size's methods are evaluated too: every scan of a
+    folder without split lists is a test scan."""
+    transfer_world: SynthConfig | None = None
+    """A world made with a seed and settings the training never saw, on whose test split the
+    largest size's methods are evaluated too; None: none."""
     results_md: Path | None = Path("docs/results.md")
     """The study's document (tables, plots beside it in `images/`); None: none."""
     title: str = "study"
@@ -98,8 +106,54 @@ def run_study(cfg: StudyConfig, out: Path) -> dict:
         )
         if cfg.results_md is not None:
             write_study_doc(cfg, out, record)
+    transfer = transfer_targets(cfg, out)
+    if transfer:
+        record["transfer"] = evaluate_transfer(cfg, out, transfer)
+        write_json(out / STUDY_FILE, record)
+        if cfg.results_md is not None:
+            write_study_doc(cfg, out, record)
     log.info("%s: done in %.0f s -> %s", cfg.title, time.perf_counter() - start, out / STUDY_FILE)
     return record
+
+
+def transfer_targets(cfg: StudyConfig, out: Path) -> dict[str, Path]:
+    """name → ScanNet-layout folder of every transfer target (the unseen world made here)."""
+    targets = {Path(p).name: Path(p) for p in cfg.transfer_scans}
+    if cfg.transfer_world is not None:
+        w = cfg.transfer_world
+        folder = out / "transfer" / f"world_seed{w.seed}"
+        generate_world(replace(w, workers=cfg.run.workers), folder)
+        targets[f"unseen world (seed {w.seed})"] = folder
+    return targets
+
+
+def evaluate_transfer(cfg: StudyConfig, out: Path, targets: dict[str, Path]) -> dict:
+    """The largest size's methods on each target's test split: name → method → results path."""
+    from cgisnet.methods.evaluation import evaluate_method
+    from cgisnet.pipeline.training import baseline_inputs, baseline_runs, stage2_runs
+    from cgisnet.scannetpr.pipeline import run_build
+
+    largest = max(cfg.train_rooms)
+    runs = size_folder(out, largest) / "runs"
+    baselines = baseline_runs(cfg.run)
+    methods = {
+        **{n: str(runs / n / get_method(n).artifact) for n in baselines},
+        **{n: str(runs / n / "best.pt") for n in stage2_runs(cfg.run)},
+        **{n: n for n in cfg.run.references},
+    }
+    kinds = baseline_inputs(baselines)
+    build_cfg = replace(
+        cfg.run.build, points4096="points4096" in kinds, points8192="points8192" in kinds
+    )
+    found = {}
+    for i, (name, scans) in enumerate(targets.items()):
+        build = out / "transfer" / f"build_{i}"
+        run_build(scans, build, build_cfg, workers=cfg.run.workers, progress=False)
+        for method, spec in methods.items():
+            path = out / "transfer" / f"results_{i}" / f"{method}.json"
+            evaluate_method(build, "test", spec, path, device=cfg.run.device, progress=False)
+            found.setdefault(name, {})[method] = str(path.relative_to(out))
+    return found
 
 
 PRESETS: dict[str, StudyConfig] = {"default": StudyConfig()}

@@ -146,6 +146,43 @@ def reading(results: Mapping[int, Mapping[str, Mapping[str, dict]]]) -> list[str
     return lines
 
 
+def transfer_table(out: Path, record: Mapping, results: Mapping) -> list[str]:
+    """R@1 of the largest size's methods on its own test split and on each transfer target."""
+    largest = max(results)
+    rows = {f"test split ({largest} train rooms, in distribution)": results[largest]["test"]}
+    for name, methods in record.get("transfer", {}).items():
+        rows[name] = {m: read_results(out / p) for m, p in methods.items()}
+    methods = list(results[largest]["test"])
+    lines = [
+        "| data | " + " | ".join(methods) + " | database / queries |",
+        "|---|" + "---:|" * (len(methods) + 1),
+    ]
+    for name, by_method in rows.items():
+        first = next(iter(by_method.values()))
+        cells = [_pct(by_method[m]["recall_at_k"]["1"]) if m in by_method else "–" for m in methods]
+        counts = f"{first['counts']['database']} / {first['counts']['queries']}"
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {counts} |")
+    return lines
+
+
+def paper_table(results: Mapping) -> list[str]:
+    """The largest size's test R@1/2/3 of every method beside the paper's Table I row."""
+    from cgisnet.report.table import REFERENCE_ROWS, paper_key
+
+    rows = {row.key: row for row in REFERENCE_ROWS}
+    largest = max(results)
+    lines = [
+        "| method | ours R@1 / R@2 / R@3 (test) | paper R@1 / R@2 / R@3 (ScanNetPR test) |",
+        "|---|---:|---:|",
+    ]
+    for r in results[largest]["test"].values():
+        ours = " / ".join(_pct(r["recall_at_k"].get(str(k))) for k in (1, 2, 3))
+        row = rows.get(paper_key(r["method"]) or "")
+        paper = "–" if row is None else " / ".join(f"{v:.2f}" for v in row.recall_percent)
+        lines.append(f"| {r['method']} | {ours} | {paper} |")
+    return lines
+
+
 def write_study_doc(cfg: Any, out: Path, record: Mapping) -> Path:
     """Write `cfg.results_md` (and its figures in `images/` beside it) from the study so far."""
     doc = Path(cfg.results_md)
@@ -182,6 +219,19 @@ def write_study_doc(cfg: Any, out: Path, record: Mapping) -> Path:
     for rooms, by_split in results.items():
         lines += [f"### {rooms} train rooms", "", failure_table(by_split["test"]), ""]
     lines += ["## CGiS-Net's learning curves", "", *curve_lines(learning_curves(out, record)), ""]
+    lines += [
+        f"## The paper's methods at {largest} train rooms",
+        "",
+        *paper_table(results),
+        "",
+        "## Beyond the generator",
+        "",
+        "Recall@1 (%) of the largest size's models on their own test split and on data of",
+        "another origin (no training on it):",
+        "",
+        *transfer_table(out, record, results),
+        "",
+    ]
     if stats.is_file():
         lines += [
             "## The world beside ScanNetPR (calibration)",
