@@ -120,6 +120,7 @@ def test_cli_generates_a_world(tmp_path):
         "synth", "--out", str(out), "--scenes", "1", "--scans-per-scene", "1", "--seed", "3",
         "--depth-size", "40x30", "--color-size", "48x36", "--frames-per-scan", "40",
         "--frame-skip", "20", "--mesh-spacing", "0.1", "--format", "both",
+        "--scan-length-spread", "0",
     ])  # fmt: skip
     assert rc == 0
     scan = ScanNetRoot(out).scan("scene0000_00")

@@ -39,6 +39,7 @@ from cgisnet.synth.rooms import ROOM_TYPES
 from cgisnet.synth.sensor import color_image, depth_image_mm
 from cgisnet.synth.texture import Lighting, shade
 from cgisnet.synth.trajectory import plan_trajectory, smooth_noise
+from cgisnet.synth.variation import exposure_drift, scan_frames, trajectory_style, vary_lighting
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +71,11 @@ def scene_layout(cfg: SynthConfig, scene_index: int, room_type: str, style: int 
     """The scene's reference layout (scan 00), from the scene's own seed; its colours from the
     world's scheme `style` of its room type."""
     style_seed = zlib.crc32(f"{cfg.seed}/{room_type}/{style}".encode())
-    return generate_layout(room_type, np.random.default_rng([cfg.seed, scene_index, 0]), style_seed)
+    return generate_layout(
+        room_type, np.random.default_rng([cfg.seed, scene_index, 0]), style_seed,
+        colour_jitter=cfg.room_colour_jitter, size_jitter=cfg.furniture_size_jitter,
+        variation_seed=zlib.crc32(f"{cfg.seed}/room/{scene_index}".encode()),
+    )  # fmt: skip
 
 
 class _Renderer:
@@ -84,7 +89,7 @@ class _Renderer:
         self.rays_c, self.rays_d = camera_rays(self.color_cam), camera_rays(self.depth_cam)
         self.shared = self.color_cam == self.depth_cam
 
-    def __call__(self, i: int, pose_room: np.ndarray, exposure: float):
+    def __call__(self, i: int, pose_room: np.ndarray, exposure: float | np.ndarray):
         cfg, rng = self.cfg, np.random.default_rng([self.frame_seed, i])
         hits_d = cast(self.table, pose_room, self.depth_cam, self.rays_d)
         hits_c = hits_d if self.shared else cast(self.table, pose_room, self.color_cam, self.rays_c)
@@ -92,7 +97,9 @@ class _Renderer:
         color = color_image(rgb, rng, cfg.color_noise_std, exposure)
         depth = depth_image_mm(
             hits_d.z_m, hits_d.part, self.table["kind"], rng, cfg.depth_noise_per_m2,
-            cfg.depth_min_m, cfg.depth_max_m, cfg.depth_hole_fraction,
+            cfg.depth_min_m, cfg.depth_max_m, cfg.depth_hole_fraction, cfg.depth_edge_px,
+            self.table["albedo"], cfg.depth_dark_dropout, cfg.depth_shiny_dropout,
+            cfg.depth_far_dropout,
         )  # fmt: skip
         return color, depth
 
@@ -142,7 +149,8 @@ def _write_frames(
 
     def frames(indices) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         for i in indices:
-            color, depth = render(i, poses_room[i], float(exposure[i]))
+            gain = exposure[i] if exposure.ndim == 2 else float(exposure[i])
+            color, depth = render(i, poses_room[i], gain)
             if export and i % cfg.export_frame_skip == 0:
                 write_frame(
                     scan_dir, i, color, depth, poses[i], cfg.jpeg_quality, png_compress_level=1
@@ -176,13 +184,16 @@ def generate_scan(cfg: SynthConfig, job: ScanJob, root: Path) -> dict:
     layout, changes = scene_layout(cfg, job.scene_index, job.room_type, job.style), []
     if job.scan_index > 0:
         layout, changes = rescan_layout(layout, rng, cfg.rescan_move_m)
-    light = draw_lighting(layout, rng)
+    scene, scan = job.scene_index, job.scan_index
+    light = vary_lighting(draw_lighting(layout, rng), layout.size_m, cfg, scene, scan)
     to_scan = scan_transform(rng, cfg.rescan_offset_m)
-    num = cfg.frames_per_scan
+    num = scan_frames(cfg, scene, scan)
+    style = trajectory_style(cfg, scene, scan)
     poses_room, valid = plan_trajectory(
-        layout, rng, num, cfg.walk_speed_m_s, cfg.invalid_pose_fraction
-    )
-    exposure = 1.0 + 0.03 * smooth_noise(rng, num, 30.0)
+        layout, rng, num, cfg.walk_speed_m_s * style.speed, cfg.invalid_pose_fraction,
+        style.height_m, style.pitch_deg, style.look_around,
+    )  # fmt: skip
+    exposure = exposure_drift(cfg, scene, scan, 1.0 + 0.03 * smooth_noise(rng, num, 30.0))
     frame_seed = int(rng.integers(1 << 62))
     categories = layout.categories()
     annotated = annotate.choose_annotated(categories, rng, cfg.unannotated_fraction)

@@ -28,7 +28,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--scans-per-scene",
         type=int,
         default=d.scans_per_scene,
-        help="scans per scene (rescans differ)",
+        help="most scans of a train room (rescans differ); val and test: --scans-per-eval-scene",
+    )
+    parser.add_argument(
+        "--train-scans-mean",
+        type=float,
+        default=d.train_scans_mean,
+        help="mean scans per train room (ScanNet's: 2.1), at most --scans-per-scene",
+    )
+    parser.add_argument(
+        "--scans-per-eval-scene",
+        type=int,
+        default=d.scans_per_eval_scene,
+        help="scans of each val / test room (1: ScanNetPR's; more: rescans, another protocol)",
+    )
+    parser.add_argument(
+        "--scan-length-spread",
+        type=float,
+        default=d.scan_length_spread,
+        help="sigma of the log-normal spread of scan lengths around --frames-per-scan (0: none)",
     )
     parser.add_argument("--seed", type=int, default=d.seed, help="seed of everything")
     parser.add_argument(
@@ -92,6 +110,9 @@ def config_from_args(args: argparse.Namespace) -> SynthConfig:
         SynthConfig(),
         scenes=args.scenes,
         scans_per_scene=args.scans_per_scene,
+        train_scans_mean=args.train_scans_mean,
+        scans_per_eval_scene=args.scans_per_eval_scene,
+        scan_length_spread=args.scan_length_spread,
         seed=args.seed,
         format=args.format,
         workers=args.workers,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 from cgisnet.geometry import Intrinsics
@@ -21,15 +22,36 @@ class SynthConfig:
 
     scenes: int = 10
     """Number of scenes (rooms)."""
-    scans_per_scene: int = 2
-    """Scans of each scene (scan 00 plus rescans with moved furniture and other lighting)."""
+    scans_per_scene: int = 3
+    """Most scans of a train room (scan 00 plus rescans with moved furniture, other lighting and
+    another trajectory); with `train_scans_mean` None, every train room has exactly this many."""
+    train_scans_mean: float | None = 2.1
+    """Mean scans per train room (ScanNet's train split: 1,201 scans of 565 rooms, 2.1): each train
+    room's count, 1 .. `scans_per_scene`, is drawn from (seed, room) and the split's total is then
+    made round(mean × train rooms). Capped at `scans_per_scene`; None: `scans_per_scene` each."""
+    scans_per_eval_scene: int = 1
+    """Scans of each val and test room. 1 (the default) is ScanNetPR's test split: one scan per
+    room, so the protocol (correct = the query's own scan within 3 m) never meets a rescan. More
+    than 1 puts rescans into val and test, a different and harder question (a retrieval from a
+    rescan of the same room counts as wrong); `world.json` records it as `eval_rescans`."""
     seed: int = 0
     """Seed of everything; scene s and scan k draw from seeds derived from (seed, s, k)."""
     room_types: tuple[str, ...] = tuple(ROOM_TYPES)
     """Room types to draw from (cycled so every type recurs)."""
-    styles_per_room_type: int = 2
+    styles_per_room_type: int = 6
     """Colour schemes per room type: rooms of one type and scheme share every colour (like the
     offices of one building) and differ only in size, arrangement and small things."""
+    rooms_per_style: int = 2
+    """Rooms of a type dealt one scheme before the next scheme is used (the k-th room of a type
+    gets scheme (k // rooms_per_style) % styles_per_room_type): 2 gives even a small world
+    look-alike pairs; 1 gives every room its own scheme until the schemes run out."""
+    room_colour_jitter: float = 0.04
+    """Per room, each scheme colour is scaled by a factor in 1 ± this (per channel): paint of
+    another batch, a faded sofa. 0: rooms of one scheme have identical colours."""
+    furniture_size_jitter: float = 0.12
+    """Per object, its footprint is scaled by a factor in 1 ± this (width and depth apart) and
+    its height by 1 ± half of it, on top of the size ranges each furniture model draws from
+    (doors, windows and other wall-mounted things keep their sizes). 0: the models' ranges only."""
     color_width: int = 320
     """Colour image width, pixels (ScanNet: 1296)."""
     color_height: int = 240
@@ -47,7 +69,11 @@ class SynthConfig:
     depth_fy_px: float | None = None
     """Depth focal length y, pixels (None: ScanNet's, scaled to the height)."""
     frames_per_scan: int = 900
-    """Nominal frames per scan at 30 fps (900 = 30 s); the info file's frame counts."""
+    """Mean nominal frames per scan at 30 fps (900 = 30 s); the info file's frame counts."""
+    scan_length_spread: float = 0.5
+    """Each scan's length is `frames_per_scan` × a log-normal factor of this σ (mean 1),
+    clipped to [0.2, 4] × `frames_per_scan`: ScanNet's scans range from a few seconds to minutes
+    (ScanNetPR's test scans hold 6 to 136 keyframes). 0: every scan `frames_per_scan` long."""
     export_frame_skip: int = 15
     """The export writes every n-th frame (file names keep the original index), like SensReader's
     export with frame_skip; `.sens` files hold every frame."""
@@ -71,16 +97,60 @@ class SynthConfig:
     """Farther surfaces read 0 (no depth)."""
     depth_hole_fraction: float = 0.005
     """Fraction of 4 × 4-pixel cells with no depth."""
+    depth_edge_px: int = 2
+    """Width of the band along depth edges (object silhouettes) where half the pixels read 0,
+    as structured-light sensors lose depth there. 1: the edge pixels only."""
+    depth_dark_dropout: float = 0.4
+    """Probability that a pixel on a black surface reads 0 (falling linearly to 0 at an albedo
+    luminance of 0.25): dark and absorbing materials return too little light."""
+    depth_shiny_dropout: float = 0.6
+    """Probability that a pixel on a screen (monitor, television: glossy, dark) reads 0."""
+    depth_far_dropout: float = 0.3
+    """Probability that a pixel reads 0 at `depth_max_m`, growing linearly from 0 at 3 m: the
+    signal weakens with distance."""
     color_noise_std: float = 2.0
     """Colour noise standard deviation, grey levels."""
     jpeg_quality: int = 90
     """JPEG quality of colour frames."""
     walk_speed_m_s: float = 0.35
     """Mean walking speed of the operator."""
+    walk_speed_spread: float = 0.25
+    """Per scan, the walking speed is scaled by a log-normal factor of this σ (some operators
+    hurry, some creep). 0: every scan at `walk_speed_m_s`."""
+    camera_height_m: tuple[float, float] = (1.15, 1.65)
+    """Range the hand-held camera's mean height is drawn from, per scan (it wanders ±6 cm)."""
+    camera_pitch_deg: float = -15.0
+    """Mean downward pitch the operator holds (half of it; the other half looks at targets)."""
+    camera_pitch_spread_deg: float = 6.0
+    """Per scan, the held pitch is shifted by a normal of this σ (an operator who looks at the
+    floor, one who looks level). 0: every scan at `camera_pitch_deg`."""
+    look_around: float = 0.5
+    """Per scan, how much the operator pauses and looks around: the pauses' count and the sweep's
+    amplitude (60° by default) are scaled by a factor drawn in 1 ± this. 0: the same for all."""
     invalid_pose_fraction: float = 0.01
     """Fraction of frames with lost tracking (-inf poses), in short bursts."""
     rescan_move_m: float = 0.25
     """Typical displacement of a movable object between scans."""
+    light_gain_spread: float = 0.2
+    """Per scan, the lights' overall strength is scaled by a log-normal factor of this σ (dim
+    evening, bright noon). 0: the base range of lighting only."""
+    colour_temperature_spread: float = 1.0
+    """Per scan, extra warm (tungsten) to cool (daylight, fluorescent) tint of the light: red
+    and blue move by up to ± this × 0.15 against green. 0: the base ±7 % only."""
+    extra_lamps: int = 2
+    """Per scan, 0 .. this many extra lamps (floor and desk lamps, a lit hallway) at random
+    positions, besides the ceiling lights and the daylight."""
+    exposure_spread: float = 0.15
+    """Per scan, the camera's auto exposure is scaled by a log-normal factor of this σ; it
+    changes the images and the mesh colours alike (ScanNet's mesh is fused from the images)."""
+    white_balance_spread: float = 0.05
+    """Per scan, the camera's white balance: red and blue gains move by a log-normal factor of
+    this σ against green (images and mesh colours)."""
+    exposure_drift: float = 0.05
+    """Within a scan, the exposure drifts slowly (σ of its log over ~5 s), images only, on top
+    of the base ±3 % flicker."""
+    white_balance_drift: float = 0.02
+    """Within a scan, the red and blue gains drift slowly (σ of their logs), images only."""
     rescan_offset_m: float = 2.0
     """Each scan's world frame is the room's turned by a random angle about z and shifted by up
     to this much (ScanNet's scans of one scene are not aligned)."""
@@ -92,6 +162,49 @@ class SynthConfig:
     def __post_init__(self) -> None:
         if self.scenes < 1 or self.scans_per_scene < 1 or self.scans_per_scene > 100:
             raise ValueError("need scenes >= 1 and 1 <= scans_per_scene <= 100")
+        if not 1 <= self.scans_per_eval_scene <= 100:
+            raise ValueError(
+                f"scans_per_eval_scene must be in 1 .. 100 (scan ids are sceneXXXX_YY), got "
+                f"{self.scans_per_eval_scene}"
+            )
+        if self.train_scans_mean is not None and not (
+            math.isfinite(self.train_scans_mean) and self.train_scans_mean >= 1
+        ):
+            raise ValueError(
+                f"train_scans_mean must be >= 1 (every room has scan 00) or None, got "
+                f"{self.train_scans_mean}"
+            )
+        if self.rooms_per_style < 1:
+            raise ValueError(f"rooms_per_style must be >= 1, got {self.rooms_per_style}")
+        for name in (
+            "room_colour_jitter", "furniture_size_jitter", "scan_length_spread",
+            "walk_speed_spread", "camera_pitch_spread_deg", "look_around", "light_gain_spread",
+            "colour_temperature_spread", "exposure_spread", "white_balance_spread",
+            "exposure_drift", "white_balance_drift", "depth_noise_per_m2", "depth_hole_fraction",
+        ):  # fmt: skip
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+        for name in ("room_colour_jitter", "furniture_size_jitter", "look_around"):
+            if getattr(self, name) >= 1:
+                raise ValueError(f"{name} must be < 1 (a factor 1 ± it), got {getattr(self, name)}")
+        for name in ("depth_dark_dropout", "depth_shiny_dropout", "depth_far_dropout"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} is a probability in [0, 1], got {getattr(self, name)}")
+        if self.depth_edge_px < 1:
+            raise ValueError(f"depth_edge_px must be >= 1, got {self.depth_edge_px}")
+        if not 0 <= self.extra_lamps <= 8:
+            raise ValueError(f"extra_lamps must be in 0 .. 8, got {self.extra_lamps}")
+        lo, hi = self.camera_height_m
+        if not 0.3 <= lo <= hi <= 2.2:
+            raise ValueError(
+                f"camera_height_m must be a range (low, high) within 0.3 .. 2.2 m, got "
+                f"{self.camera_height_m}"
+            )
+        if not -60 <= self.camera_pitch_deg <= 20:
+            raise ValueError(f"camera_pitch_deg must be in -60 .. 20, got {self.camera_pitch_deg}")
+        if self.walk_speed_m_s <= 0:
+            raise ValueError(f"walk_speed_m_s must be > 0, got {self.walk_speed_m_s}")
         if self.scenes > 10000:
             raise ValueError("scan ids are scene%04d_%02d: at most 10000 scenes")
         if self.format not in FORMATS:
@@ -129,6 +242,7 @@ class SynthConfig:
         """The fields that decide the world (all but `workers`, which only changes the speed)."""
         d = dataclasses.asdict(self)
         d["room_types"] = list(self.room_types)
+        d["camera_height_m"] = list(self.camera_height_m)
         del d["workers"]
         return d
 
@@ -149,12 +263,31 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
+PLAIN_WORLD: dict = {
+    "styles_per_room_type": 2, "room_colour_jitter": 0.0, "furniture_size_jitter": 0.0,
+    "scan_length_spread": 0.0, "depth_edge_px": 1, "depth_dark_dropout": 0.0,
+    "depth_shiny_dropout": 0.0, "depth_far_dropout": 0.0, "walk_speed_spread": 0.0,
+    "camera_height_m": (1.32, 1.55), "camera_pitch_spread_deg": 0.0, "look_around": 0.0,
+    "light_gain_spread": 0.0, "colour_temperature_spread": 0.0, "extra_lamps": 0,
+    "exposure_spread": 0.0, "white_balance_spread": 0.0, "exposure_drift": 0.0,
+    "white_balance_drift": 0.0,
+}  # fmt: skip
+"""The variation knobs at the values that turn them off: the generator as it was before them
+(two schemes per room type, one length, one operator, one camera; the same bytes for the same
+seed). The tiny test world uses it, so the tests' expectations about its scans hold."""
+
+
 def tiny_config(**overrides) -> SynthConfig:
     """A world for tests: 3 scenes (one per split) × 2 scans of 150 nominal frames (every 10th
-    exported), 96 × 72 colour, 64 × 48 depth, 5 cm / 10 cm meshes; a few seconds to generate."""
+    exported), 96 × 72 colour, 64 × 48 depth, 5 cm / 10 cm meshes, without the per-room and
+    per-scan variation (`PLAIN_WORLD`); a few seconds to generate. Val and test keep a rescan
+    (`scans_per_eval_scene=2`): the tests of rescans and of the builder's splits need one."""
     base = SynthConfig(
+        **PLAIN_WORLD,
         scenes=3,
         scans_per_scene=2,
+        train_scans_mean=None,
+        scans_per_eval_scene=2,
         color_width=96,
         color_height=72,
         depth_width=64,

@@ -39,10 +39,15 @@ class Style:
         rng: np.random.Generator,
         prefer: dict[str, tuple[int, ...]] | None = None,
         style_seed: int = 0,
+        jitter: float = 0.0,
+        jitter_seed: int = 0,
     ):
         self.rng = rng
         self.prefer = prefer or {}
         self.style_seed = style_seed
+        self.jitter, self.jitter_seed = jitter, jitter_seed
+        """Per room, each colour times a factor in 1 ± `jitter` per channel, drawn from
+        (`jitter_seed`, family, role): another batch of paint, a faded cover."""
         self._chosen: dict[tuple[str, str], np.ndarray] = {}
 
     def colour(self, family: str, role: str = "") -> tuple[float, float, float]:
@@ -54,7 +59,13 @@ class Style:
             options = self.prefer.get(family, tuple(range(len(COLOUR_FAMILIES[family]))))
             base = np.array(COLOUR_FAMILIES[family][int(pick.choice(options))])
             # Small variation: close to the family colour, never a unique signature.
-            self._chosen[key] = np.clip(base * pick.uniform(0.95, 1.05, 3), 0, 1)
+            colour = base * pick.uniform(0.95, 1.05, 3)
+            if self.jitter > 0:
+                room = np.random.default_rng(
+                    [self.jitter_seed, zlib.crc32(family.encode()), zlib.crc32(role.encode())]
+                )
+                colour = colour * room.uniform(1 - self.jitter, 1 + self.jitter, 3)
+            self._chosen[key] = np.clip(colour, 0, 1)
         return tuple(float(x) for x in self._chosen[key])
 
     def material(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,10 +61,33 @@ class RoomLayout:
         return [o.wall for o in self.objects if o.builder == "window"]
 
 
+def scale_groups(groups: Groups, factor: np.ndarray) -> Groups:
+    """The groups with every part's centre and half size scaled by `factor` (3,), object frame
+    (origin on the floor: a scaled object still stands on it)."""
+    return [
+        (
+            raw,
+            [dataclasses.replace(q, center=q.center * factor, half=q.half * factor) for q in parts],
+        )
+        for raw, parts in groups
+    ]
+
+
 class _Builder:
-    def __init__(self, room: RoomType, rng: np.random.Generator, size: np.ndarray, style_seed: int):
+    def __init__(
+        self,
+        room: RoomType,
+        rng: np.random.Generator,
+        size: np.ndarray,
+        style_seed: int,
+        colour_jitter: float = 0.0,
+        size_jitter: float = 0.0,
+        variation_seed: int = 0,
+    ):
         self.room, self.rng, self.size = room, rng, size
-        self.style = Style(rng, room.prefer, style_seed)
+        self.style = Style(rng, room.prefer, style_seed, colour_jitter, variation_seed)
+        self.size_jitter = size_jitter
+        self.vary = np.random.default_rng([variation_seed, 0x512E])
         self.placer = Placer(size)
         self.objects: list[PlacedObject] = []
         self.on_rects: dict[int, list[np.ndarray]] = {}
@@ -100,6 +124,10 @@ class _Builder:
         for _ in range(_TRIES):
             build = WALL_BUILDERS.get(item.builder) or BUILDERS[item.builder]
             groups = build(self.rng, self.style)
+            if self.size_jitter > 0 and item.builder not in WALL_BUILDERS:
+                j = self.size_jitter
+                factor = self.vary.uniform([1 - j, 1 - j, 1 - j / 2], [1 + j, 1 + j, 1 + j / 2])
+                groups = scale_groups(groups, factor)
             ext = group_extents(groups)
             pose = getattr(self, "_" + rule)(item.builder, ext, anchor)
             if pose is not None:
@@ -236,10 +264,18 @@ class _Builder:
 
 
 def generate_layout(
-    room_type: str, rng: np.random.Generator, style_seed: int | None = None
+    room_type: str,
+    rng: np.random.Generator,
+    style_seed: int | None = None,
+    colour_jitter: float = 0.0,
+    size_jitter: float = 0.0,
+    variation_seed: int = 0,
 ) -> RoomLayout:
     """A furnished room of type `room_type`, deterministic given `rng`'s state, coloured by the
-    scheme `style_seed` (None: a scheme of its own, drawn from `rng`)."""
+    scheme `style_seed` (None: a scheme of its own, drawn from `rng`). With `colour_jitter` the
+    room's colours differ a little from the scheme's, with `size_jitter` its furniture from the
+    models' size ranges (`SynthConfig.room_colour_jitter`, `furniture_size_jitter`), both drawn
+    from `variation_seed` (not from `rng`: with both 0 the room is what it was without them)."""
     if style_seed is None:
         style_seed = int(rng.integers(1 << 31))
     room = ROOM_TYPES[room_type]
@@ -247,7 +283,7 @@ def generate_layout(
     if rng.random() < 0.5:
         dims = dims[::-1]
     size = np.round(np.array([dims[0], dims[1], rng.uniform(*room.height_m)]), 3)
-    b = _Builder(room, rng, size, style_seed)
+    b = _Builder(room, rng, size, style_seed, colour_jitter, size_jitter, variation_seed)
     wall_kind = KIND_TILES if room.wall_family == "tile_wall" else 0
     paint = b.style.material(room.wall_family, wall_kind, "walls", freq_per_m=5.0, amp=0.03)
     walls = [paint] * 4

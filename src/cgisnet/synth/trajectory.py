@@ -141,8 +141,14 @@ def plan_trajectory(
     num_frames: int,
     speed_m_s: float = 0.35,
     invalid_fraction: float = 0.01,
+    height_m: tuple[float, float] = (1.32, 1.55),
+    pitch_deg: float = -15.0,
+    look_around: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Room-frame camera-to-world poses (F, 4, 4) at 30 fps and a validity mask (F,)."""
+    """Room-frame camera-to-world poses (F, 4, 4) at 30 fps and a validity mask (F,). The
+    operator holds the camera at a mean height drawn from `height_m`, pitched `pitch_deg` (half
+    of it; the other half looks at the targets), and pauses to look around `look_around` times as
+    often and as widely as the default (one pause per 12 s, ±60°)."""
     duration = num_frames / FPS
     path = _resample(_route(layout, rng, speed_m_s * duration), 0.02)
     path = ndimage.gaussian_filter1d(path, 8.0, axis=0, mode="nearest")
@@ -151,7 +157,7 @@ def plan_trajectory(
     # Walking speed: varies smoothly, with a few slow look-around pauses.
     speed = np.exp(0.35 * smooth_noise(rng, num_frames, 20.0))
     pauses = np.zeros(num_frames)
-    for _ in range(max(1, int(duration / 12))):
+    for _ in range(max(1, int(duration * look_around / 12))):
         centre, width = rng.uniform(0, num_frames), rng.uniform(1.0, 2.5) * FPS
         pauses += np.exp(-0.5 * ((np.arange(num_frames) - centre) / (width / 2)) ** 2)
     pauses = np.clip(pauses, 0, 1)
@@ -159,15 +165,16 @@ def plan_trajectory(
     s = np.concatenate([[0.0], np.cumsum(speed[:-1])])
     s *= min(s_path[-1], speed_m_s * duration) / max(s[-1], 1e-9)
     xy = np.stack([np.interp(s, s_path, path[:, 0]), np.interp(s, s_path, path[:, 1])], 1)
-    height = np.clip(rng.uniform(1.32, 1.55) + 0.06 * smooth_noise(rng, num_frames, 60.0), 1.2, 1.7)
+    low, high = min(1.2, height_m[0] - 0.12), max(1.7, height_m[1] + 0.15)
+    height = np.clip(rng.uniform(*height_m) + 0.06 * smooth_noise(rng, num_frames, 60.0), low, high)
     look_yaw, look_pitch = _look_at(layout, rng, xy, height)
     sweep = np.sin(2 * np.pi * np.arange(num_frames) / (rng.uniform(2.5, 4.0) * FPS))
     yaw = look_yaw + np.deg2rad(15) * smooth_noise(rng, num_frames, 30.0)
-    yaw += np.deg2rad(60) * pauses * sweep  # looking around while standing
+    yaw += np.deg2rad(60 * look_around) * pauses * sweep  # looking around while standing
     yaw = ndimage.gaussian_filter1d(yaw, 4.0, mode="nearest")
     pitch = (
         0.5 * look_pitch
-        + 0.5 * np.deg2rad(-15)
+        + 0.5 * np.deg2rad(pitch_deg)
         + np.deg2rad(6) * smooth_noise(rng, num_frames, 40.0)
     )
     pitch = np.clip(pitch, np.deg2rad(-45), np.deg2rad(10))

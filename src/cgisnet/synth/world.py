@@ -78,26 +78,70 @@ def assign_splits(num_scenes: int, cfg: SynthConfig, rng: np.random.Generator) -
     return splits
 
 
+def scan_counts(splits: list[str], cfg: SynthConfig) -> list[int]:
+    """Scans of each scene. Val and test rooms: `scans_per_eval_scene` (1 by default, as
+    ScanNetPR's test split). Train rooms: `scans_per_scene`, or with `train_scans_mean` a count in
+    1 .. `scans_per_scene` per room, drawn from (seed, room) (1 + a binomial of that mean) and then
+    nudged, rooms in a seeded order, until the split holds round(mean × train rooms) scans: a
+    spread of single scans and rescans like ScanNet's, with the mean exact in a small world too."""
+    counts = [cfg.scans_per_scene if sp == "train" else cfg.scans_per_eval_scene for sp in splits]
+    train = [s for s, sp in enumerate(splits) if sp == "train"]
+    top = cfg.scans_per_scene
+    if cfg.train_scans_mean is None or not train or top == 1:
+        return counts
+    mean = min(cfg.train_scans_mean, float(top))
+    for s in train:
+        draw = np.random.default_rng([cfg.seed, s, 0x5CA2])
+        counts[s] = 1 + int(draw.binomial(top - 1, (mean - 1) / (top - 1)))
+    target = round(mean * len(train))
+    order = [train[k] for k in np.random.default_rng([cfg.seed, 0x5CA3]).permutation(len(train))]
+    while sum(counts[s] for s in train) != target:
+        step = 1 if sum(counts[s] for s in train) < target else -1
+        for s in order:
+            if 1 <= counts[s] + step <= top:
+                counts[s] += step
+                break
+        order = order[1:] + order[:1]  # spread the nudges over the rooms
+    return counts
+
+
 def plan_world(cfg: SynthConfig) -> list[ScenePlan]:
-    """Room types and splits of all scenes: every room type recurs (types are dealt in rounds)."""
+    """Room types, splits and scans of all scenes: every room type recurs (types are dealt in
+    rounds); how many scans each room has is `scan_counts`'."""
     rng = np.random.default_rng([cfg.seed, 0x57A7])
     types = list(cfg.room_types)
     rounds = -(-cfg.scenes // len(types))
     dealt = [types[k] for _ in range(rounds) for k in rng.permutation(len(types))][: cfg.scenes]
     splits = assign_splits(cfg.scenes, cfg, rng)
-    # Rooms of a type come in pairs per colour scheme (scheme = k // 2 for the k-th room of its
-    # type): even a small world has look-alike rooms that only their geometry tells apart.
+    counts = scan_counts(splits, cfg)
+    # Rooms of a type share a colour scheme `rooms_per_style` at a time (scheme = k // 2 for the
+    # k-th room of its type by default): even a small world has look-alike rooms that only their
+    # geometry tells apart.
     seen: Counter[str] = Counter()
     plans = []
     for s in range(cfg.scenes):
-        style = (seen[dealt[s]] // 2) % cfg.styles_per_room_type
+        style = (seen[dealt[s]] // cfg.rooms_per_style) % cfg.styles_per_room_type
         seen[dealt[s]] += 1
         jobs = tuple(
             ScanJob(f"scene{s:04d}_{k:02d}", s, k, dealt[s], splits[s], style)
-            for k in range(cfg.scans_per_scene)
+            for k in range(counts[s])
         )
         plans.append(ScenePlan(f"scene{s:04d}", dealt[s], style, splits[s], jobs))
     return plans
+
+
+def split_summary(plans: list[ScenePlan]) -> dict[str, dict]:
+    """Per split: rooms, scans, scans per room (mean) and the rooms by scan count."""
+    out = {}
+    for split in SPLITS:
+        counts = [len(p.jobs) for p in plans if p.split == split]
+        out[split] = {
+            "rooms": len(counts),
+            "scans": sum(counts),
+            "scans_per_room": sum(counts) / len(counts) if counts else 0.0,
+            "rooms_with_scans": {str(n): counts.count(n) for n in sorted(set(counts))},
+        }
+    return out
 
 
 def _run_job(args: tuple[SynthConfig, ScanJob, str, bool]) -> tuple[dict, bool]:
@@ -171,6 +215,10 @@ def generate_world(cfg: SynthConfig, out_dir: str | Path, overwrite: bool = Fals
     world = {
         "seed": cfg.seed,
         "config": cfg.to_dict(),
+        # Rescans in val / test are a protocol of their own (a retrieval from a rescan of the
+        # query's room counts as wrong); ScanNetPR's test split has one scan per room.
+        "eval_rescans": cfg.scans_per_eval_scene > 1,
+        "splits": split_summary(plans),
         "scenes": [
             {
                 "scene_id": p.scene_id,
