@@ -20,6 +20,7 @@ from cgisnet.scannetpr.config import SEGMENTATION_SPLITS, BuildConfig
 from cgisnet.scannetpr.fingerprint import tree_fingerprint
 from cgisnet.scannetpr.lock import BuildLock
 from cgisnet.scannetpr.manifest import finish_build
+from cgisnet.scannetpr.stats import write_stats
 
 log = logging.getLogger(__name__)
 
@@ -233,6 +234,8 @@ def run_build(
         if release:
             source["format"] = "scannetpr-release"
         manifest, report.written = finish_build(out, cfg, splits, source, missing)
+        write_stats(out)
+        log.info("calibration figures beside ScanNetPR's: %s", out / "stats.md")
     report.manifest, report.complete = manifest, True
     return report
 
