@@ -75,6 +75,7 @@ def scene_layout(cfg: SynthConfig, scene_index: int, room_type: str, style: int 
         room_type, np.random.default_rng([cfg.seed, scene_index, 0]), style_seed,
         colour_jitter=cfg.room_colour_jitter, size_jitter=cfg.furniture_size_jitter,
         variation_seed=zlib.crc32(f"{cfg.seed}/room/{scene_index}".encode()),
+        room_size_spread=cfg.room_size_spread,
     )  # fmt: skip
 
 

@@ -48,6 +48,10 @@ class SynthConfig:
     room_colour_jitter: float = 0.04
     """Per room, each scheme colour is scaled by a factor in 1 ± this (per channel): paint of
     another batch, a faded sofa. 0: rooms of one scheme have identical colours."""
+    room_size_spread: float = 0.15
+    """Per room, both floor dimensions are scaled by one log-normal factor of this σ (clipped to
+    [0.7, 1.6]) on top of the room type's size ranges: a few larger rooms, whose scans span more
+    3 m places (ScanNetPR's test scans have 1 to 8 database entries). 0: the ranges only."""
     furniture_size_jitter: float = 0.12
     """Per object, its footprint is scaled by a factor in 1 ± this (width and depth apart) and
     its height by 1 ± half of it, on top of the size ranges each furniture model draws from
@@ -68,9 +72,11 @@ class SynthConfig:
     """Depth focal length x, pixels (None: ScanNet's, scaled to the width)."""
     depth_fy_px: float | None = None
     """Depth focal length y, pixels (None: ScanNet's, scaled to the height)."""
-    frames_per_scan: int = 900
-    """Mean nominal frames per scan at 30 fps (900 = 30 s); the info file's frame counts."""
-    scan_length_spread: float = 0.5
+    frames_per_scan: int = 1500
+    """Mean nominal frames per scan at 30 fps (1,500 = 50 s; ScanNet's scans average about
+    1,650 frames); the info file's frame counts. With the default walk this gives about 36
+    keyframes per scan, ScanNetPR's test mean."""
+    scan_length_spread: float = 0.7
     """Each scan's length is `frames_per_scan` × a log-normal factor of this σ (mean 1),
     clipped to [0.2, 4] × `frames_per_scan`: ScanNet's scans range from a few seconds to minutes
     (ScanNetPR's test scans hold 6 to 136 keyframes). 0: every scan `frames_per_scan` long."""
@@ -177,7 +183,7 @@ class SynthConfig:
         if self.rooms_per_style < 1:
             raise ValueError(f"rooms_per_style must be >= 1, got {self.rooms_per_style}")
         for name in (
-            "room_colour_jitter", "furniture_size_jitter", "scan_length_spread",
+            "room_colour_jitter", "furniture_size_jitter", "room_size_spread", "scan_length_spread",
             "walk_speed_spread", "camera_pitch_spread_deg", "look_around", "light_gain_spread",
             "colour_temperature_spread", "exposure_spread", "white_balance_spread",
             "exposure_drift", "white_balance_drift", "depth_noise_per_m2", "depth_hole_fraction",
@@ -265,6 +271,7 @@ def parse_size(text: str) -> tuple[int, int]:
 
 PLAIN_WORLD: dict = {
     "styles_per_room_type": 2, "room_colour_jitter": 0.0, "furniture_size_jitter": 0.0,
+    "room_size_spread": 0.0,
     "scan_length_spread": 0.0, "depth_edge_px": 1, "depth_dark_dropout": 0.0,
     "depth_shiny_dropout": 0.0, "depth_far_dropout": 0.0, "walk_speed_spread": 0.0,
     "camera_height_m": (1.32, 1.55), "camera_pitch_spread_deg": 0.0, "look_around": 0.0,

@@ -270,18 +270,24 @@ def generate_layout(
     colour_jitter: float = 0.0,
     size_jitter: float = 0.0,
     variation_seed: int = 0,
+    room_size_spread: float = 0.0,
 ) -> RoomLayout:
     """A furnished room of type `room_type`, deterministic given `rng`'s state, coloured by the
     scheme `style_seed` (None: a scheme of its own, drawn from `rng`). With `colour_jitter` the
     room's colours differ a little from the scheme's, with `size_jitter` its furniture from the
     models' size ranges (`SynthConfig.room_colour_jitter`, `furniture_size_jitter`), both drawn
-    from `variation_seed` (not from `rng`: with both 0 the room is what it was without them)."""
+    from `variation_seed` (not from `rng`: with both 0 the room is what it was without them).
+    `room_size_spread` scales both floor dimensions by one log-normal factor of that σ (clipped
+    to [0.7, 1.6]; `SynthConfig.room_size_spread`), from the same seed."""
     if style_seed is None:
         style_seed = int(rng.integers(1 << 31))
     room = ROOM_TYPES[room_type]
     dims = np.array([rng.uniform(*room.size_m[0]), rng.uniform(*room.size_m[1])])
     if rng.random() < 0.5:
         dims = dims[::-1]
+    if room_size_spread > 0:
+        grow = np.random.default_rng([variation_seed, 0x5123]).normal() * room_size_spread
+        dims = dims * float(np.clip(np.exp(grow), 0.7, 1.6))
     size = np.round(np.array([dims[0], dims[1], rng.uniform(*room.height_m)]), 3)
     b = _Builder(room, rng, size, style_seed, colour_jitter, size_jitter, variation_seed)
     wall_kind = KIND_TILES if room.wall_family == "tile_wall" else 0
