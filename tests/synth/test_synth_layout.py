@@ -15,6 +15,7 @@ from cgisnet.synth.trajectory import plan_trajectory
 KEY_OBJECTS = {
     "bedroom": "bed", "office": "desk", "kitchen": "kitchen counter", "bathroom": "toilet",
     "living room": "couch", "corridor": "door", "conference room": "dining table",
+    "classroom": "desk",
 }  # fmt: skip
 
 

@@ -13,6 +13,7 @@ from cgisnet.scannet import ScanNetRoot, read_split
 from cgisnet.synth import generate_world
 from cgisnet.synth.capture import IN_PROGRESS, MARKER, ScanJob, generate_scan
 from cgisnet.synth.config import SynthConfig, tiny_config
+from cgisnet.synth.rooms import ROOM_TYPES
 from cgisnet.synth.world import assign_splits, plan_world
 
 ANNOTATION_SUFFIXES = (
@@ -81,9 +82,10 @@ def test_every_split_non_empty_from_three_scenes():
 
 
 def test_room_types_recur():
-    plans = plan_world(SynthConfig(scenes=14))
+    n = len(ROOM_TYPES)
+    plans = plan_world(SynthConfig(scenes=2 * n))
     types = [p.room_type for p in plans]
-    assert all(types.count(t) == 2 for t in set(types)) and len(set(types)) == 7
+    assert all(types.count(t) == 2 for t in set(types)) and len(set(types)) == n
 
 
 @pytest.mark.slow

@@ -72,10 +72,10 @@ class SynthConfig:
     """Depth focal length x, pixels (None: ScanNet's, scaled to the width)."""
     depth_fy_px: float | None = None
     """Depth focal length y, pixels (None: ScanNet's, scaled to the height)."""
-    frames_per_scan: int = 1500
-    """Mean nominal frames per scan at 30 fps (1,500 = 50 s; ScanNet's scans average about
-    1,650 frames); the info file's frame counts. With the default walk this gives about 36
-    keyframes per scan, ScanNetPR's test mean."""
+    frames_per_scan: int = 1650
+    """Mean nominal frames per scan at 30 fps (1,650 = 55 s, about ScanNet's mean: 2.5 million
+    frames in 1,513 scans); the info file's frame counts. With the default walk this gives about
+    35 keyframes per scan (ScanNetPR's test split: 36)."""
     scan_length_spread: float = 0.7
     """Each scan's length is `frames_per_scan` × a log-normal factor of this σ (mean 1),
     clipped to [0.2, 4] × `frames_per_scan`: ScanNet's scans range from a few seconds to minutes
@@ -278,10 +278,12 @@ PLAIN_WORLD: dict = {
     "light_gain_spread": 0.0, "colour_temperature_spread": 0.0, "extra_lamps": 0,
     "exposure_spread": 0.0, "white_balance_spread": 0.0, "exposure_drift": 0.0,
     "white_balance_drift": 0.0,
+    "room_types": ("bedroom", "office", "kitchen", "bathroom", "living room", "corridor",
+                   "conference room"),
 }  # fmt: skip
 """The variation knobs at the values that turn them off: the generator as it was before them
-(two schemes per room type, one length, one operator, one camera; the same bytes for the same
-seed). The tiny test world uses it, so the tests' expectations about its scans hold."""
+(seven room types, two schemes per room type, one length, one operator, one camera; the same
+bytes for the same seed). The tiny test world uses it, so the tests' expectations about its scans hold."""
 
 
 def tiny_config(**overrides) -> SynthConfig:

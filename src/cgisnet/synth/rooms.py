@@ -143,6 +143,19 @@ ROOM_TYPES: dict[str, RoomType] = {
                 Item("radiator", (1, 2), "under:window", 0.5), _LIGHT,
             ),
         ),
+        RoomType(
+            "classroom", "Classroom", ((6.5, 9.0), (5.5, 7.5)), (2.7, 3.2), (LINO, CARPET),
+            prefer={"paint": (0, 2, 3, 5), "laminate": (0, 1, 2, 4)},
+            items=(
+                Item("door", (1, 2), "mount"), Item("window", (2, 4), "mount"),
+                Item("desk", (6, 10), "center"), Item("office_chair", (1, 1), "front:desk"),
+                Item("whiteboard", (1, 1), "mount"), Item("bookshelf", (0, 2), "wall"),
+                Item("cabinet", (0, 2), "wall"), Item("trash_can", (1, 2), "corner"),
+                Item("picture", (0, 2), "mount"), Item("radiator", (1, 3), "under:window", 0.5),
+                Item("ceiling_light", (3, 4), "center"),
+            ),
+        ),
     )
 }  # fmt: skip
-"""Every room type by name."""
+"""Every room type by name (the classroom is the large one: ScanNet's scans of classrooms,
+lobbies and apartments span more 3 m places than a bedroom's)."""
