@@ -8,9 +8,9 @@ import copy
 import numpy as np
 
 from cgisnet.synth.catalogue import CATEGORIES
-from cgisnet.synth.layout import RoomLayout
 from cgisnet.synth.placement import Placer, group_extents, wall_frame
 from cgisnet.synth.primitives import rotation_z
+from cgisnet.synth.room_layout import RoomLayout
 from cgisnet.synth.texture import Lighting
 
 
