@@ -28,7 +28,8 @@ def test_tiny_pipeline_end_to_end(tiny_world, tmp_path):
     assert main([
         "train-place", "--dataset", str(build), "--out", str(runs / "cgisnet"), "--preset",
         "demo", "--stage1", str(stage1), "--set", "loop.epochs=1", "--set", "max_tuples_per_epoch=16",
-        "--set", "tuples.other_negative=official", "--device", "cpu", "--quiet",
+        "--set", "tuples.other_negative=official", "--set", "tuples.rescan_negatives=2",
+        "--device", "cpu", "--quiet",
     ]) == 0  # fmt: skip
     methods = {"cgisnet": str(runs / "cgisnet" / "best.pt"), "random": "random"}
     for name, spec in methods.items():

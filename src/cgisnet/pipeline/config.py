@@ -29,6 +29,10 @@ class PipelineConfig:
     """Training / inference device."""
     stage1_preset: str = "demo"
     """Stage-1 preset (`cgisnet train-segmentation --preset`)."""
+    stage1_from: Path | None = None
+    """A run folder holding finished stage-1 runs (`stage1/`, and `stage1_no_colour/` when a run
+    needs it) to use instead of training stage 1 here (the data-scaling study trains stage 1 once,
+    at its largest size). None: stage 1 is trained in this run's `runs/`."""
     stage2_preset: str = "demo"
     """Stage-2 preset of CGiS-Net (`cgisnet train-place --preset`)."""
     no_semantics_preset: str | None = "demo_no_semantics"
@@ -61,11 +65,14 @@ class PipelineConfig:
 
 
 DEMO = PipelineConfig(
+    # 8 train rooms (2.1 scans each on average), 2 val and 8 test rooms of one scan each.
+    world=SynthConfig(scenes=18, scans_per_scene=3, train_fraction=8 / 18, val_fraction=2 / 18),
     title="demo",
     no_semantics_preset=None,
     baselines=("pointnetvlad:demo", "sift_bow:demo"),
 )
-"""The demo: 10 scenes × 3 scans, the `demo` presets of both stages, CGiS-Net against SIFT + BoW
+"""The demo: 8 train rooms, 2 val and 8 test rooms of one scan each, the `demo` presets of both
+stages, CGiS-Net against SIFT + BoW
 (the `demo` vocabulary), PointNetVLAD (`demo` preset, on the builder's 4,096-point clouds cut to
 256), the histogram and random descriptors (≤ 15 minutes on 2 cores). The w/o-semantics
 ablation is `--set no_semantics_preset=demo_no_semantics` (+1.5 min); `cgisnet bench` runs it at
@@ -75,12 +82,13 @@ BENCH_ABLATIONS = ("bench_no_colour", "bench_no_geometry", "bench_fixed_density"
 """The paper's other ablations at bench scale (stage-2 presets)."""
 
 BENCH = PipelineConfig(
-    world=SynthConfig(scenes=20, scans_per_scene=3),
+    # 24 train rooms (2.1 scans each on average), 6 val and 10 test rooms of one scan each.
+    world=SynthConfig(scenes=40, scans_per_scene=3, train_fraction=0.6, val_fraction=0.15),
     stage1_preset="bench",
     stage2_preset="bench",
     no_semantics_preset="bench_no_semantics",
     splits=("test", "train", "val"),
-    results_md=Path("docs/results.md"),
+    results_md=Path("docs/bench.md"),
     title="bench",
 )
 """The bench: CGiS-Net + w/o semantics + histogram + random in about 90 minutes on 2 cores; the

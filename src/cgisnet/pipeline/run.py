@@ -123,7 +123,7 @@ def _evaluate(
         with steps(f"evaluation on the {split} split"):
             for name, spec in methods.items():
                 path = folder / (f"{name}.json" if split == "test" else f"{split}/{name}.json")
-                evaluate_method(build, split, spec, path, device=cfg.device)
+                evaluate_method(build, split, spec, path, device=cfg.device, reuse=True)
                 results.setdefault(split, {})[name] = path
     return results
 

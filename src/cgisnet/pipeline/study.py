@@ -22,6 +22,7 @@ from cgisnet.methods.registry import get_method
 from cgisnet.pipeline.config import BENCH, PipelineConfig
 from cgisnet.pipeline.run import run_pipeline
 from cgisnet.pipeline.steps import cpu_seconds
+from cgisnet.report.write import ReportConfig
 from cgisnet.synth.config import SynthConfig
 from cgisnet.synth.world import generate_world
 
@@ -29,18 +30,39 @@ log = logging.getLogger(__name__)
 
 STUDY_FILE = "study.json"
 
+STUDY_WORLD = SynthConfig(scenes=170, train_fraction=100 / 170, val_fraction=20 / 170)
+"""100 train rooms (2.1 scans each on average), 20 val and 50 test rooms of one scan each."""
+
+STUDY_RUN = replace(
+    BENCH,
+    stage2_preset="study",
+    no_semantics_preset="study_no_semantics",
+    baselines=("pointnetvlad:demo", "minkloc3d:demo", "dh3d:demo", "sift_bow:demo"),
+    splits=("test", "val", "train"),
+    report=ReportConfig(thumbnail_limit=100),
+    title="study",
+)
+"""One size of the study: stage 1 `bench` (trained once, at the largest size), stage 2 `study`
+and `study_no_semantics`, the point baselines' and SIFT + BoW's CPU presets, every method on
+the test, val and train splits."""
+
 
 @dataclass(frozen=True)
 class StudyConfig:
     """What the data-scaling study trains and where its document goes."""
 
-    world: SynthConfig = field(default_factory=SynthConfig)
+    world: SynthConfig = field(default_factory=lambda: STUDY_WORLD)
     """The study's world: enough train rooms for the largest size, and the fixed val and test
     rooms (one scan each by the world's defaults)."""
     train_rooms: tuple[int, ...] = (12, 25, 50, 100)
-    """Train-set sizes (rooms), each a pipeline run of its own, in this order."""
-    run: PipelineConfig = field(default_factory=lambda: BENCH)
-    """The pipeline run of one size (its `world` and `train_rooms` are the study's)."""
+    """Train-set sizes (rooms), each a pipeline run of its own: the largest first (its stage 1
+    serves every size), then the others in this order."""
+    run: PipelineConfig = field(default_factory=lambda: STUDY_RUN)
+    """The pipeline run of one size (its `world`, `train_rooms` and `stage1_from` are the
+    study's)."""
+    ablations: tuple[str, ...] = ("study_no_colour", "study_no_geometry", "study_fixed_density")
+    """Stage-2 presets of the paper's other variants, run at the largest size only, after every
+    size (one without colour gets a stage 1 without colour)."""
     transfer_scans: tuple[Path, ...] = ()
     """ScanNet-layout folders of other data (e.g. an imported real RGB-D sequence,
     `cgisnet import-rgbd`) on which the largest size's methods are evaluated too: every scan of a
@@ -74,8 +96,19 @@ def run_study(cfg: StudyConfig, out: Path) -> dict:
     start = time.perf_counter()
     log.info("%s: world of %d rooms -> %s", cfg.title, cfg.world.scenes, world)
     generate_world(replace(cfg.world, workers=cfg.run.workers), world)
-    for rooms in cfg.train_rooms:
-        run = replace(cfg.run, train_rooms=rooms, results_md=None, title=f"{cfg.title} {rooms}")
+    largest = max(cfg.train_rooms)
+    shared = size_folder(out, largest) / "runs"
+    order = [largest, *(n for n in cfg.train_rooms if n != largest)]
+    jobs = [(n, ()) for n in order] + ([(largest, cfg.ablations)] if cfg.ablations else [])
+    for rooms, ablations in jobs:
+        run = replace(
+            cfg.run,
+            train_rooms=rooms,
+            stage1_from=None if rooms == largest else shared,
+            ablations=ablations,
+            results_md=None,
+            title=f"{cfg.title} {rooms}",
+        )
         t0, c0 = time.perf_counter(), cpu_seconds()
         done = run_pipeline(run, size_folder(out, rooms), world)
         runs = record["sizes"].get(str(rooms), {}).get("runs", [])

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from cgisnet.io.errors import ConfigError
+from cgisnet.io.errors import ConfigError, MissingInputError
 from cgisnet.methods.cgisnet.stage1 import train_segmentation
 from cgisnet.methods.cgisnet.stage1_presets import PRESETS as STAGE1_PRESETS
 from cgisnet.methods.registry import get_method
@@ -74,10 +74,18 @@ def train_cgisnet(
     seg = _preset(STAGE1_PRESETS, cfg.stage1_preset, "stage-1")
     method = get_method(CGISNET)
     places = {name: method.presets[preset] for name, preset in runs.items()}
-    stage1 = {True: out / "runs" / "stage1", False: out / "runs" / "stage1_no_colour"}
+    root = out / "runs" if cfg.stage1_from is None else Path(cfg.stage1_from)
+    stage1 = {True: root / "stage1", False: root / "stage1_no_colour"}
     colours = sorted({p.input.use_colour for p in places.values() if not p.encoder.train})
     with steps("stage 1 (segmentation)"):
         for colour in reversed(colours):  # with colour first: the one the paper's model uses
+            if cfg.stage1_from is not None:
+                if not (stage1[colour] / "best.pt").is_file():
+                    raise MissingInputError(
+                        f"stage1_from {root}: no finished stage-1 run {stage1[colour].name}/ "
+                        "(best.pt) there"
+                    )
+                continue
             seg_cfg = replace(seg, input=replace(seg.input, use_colour=colour))
             if not colour:
                 seg_cfg = replace(seg_cfg, name=f"{seg.name}, w/o colour")

@@ -1,5 +1,5 @@
-"""Stage-2 configuration (`PlaceConfig`, nested) and the paper's variants as presets (docs/paper.md Part 3
-item 9). Presets are data; every variant derives from `default` with `dataclasses.replace`:
+"""Stage-2 configuration (`PlaceConfig`, nested) and the paper's variants as presets
+(docs/paper.md choice 9). Presets are data; every variant derives from `default` with `dataclasses.replace`:
 
 | preset | what changes | stage 1 needed |
 |---|---|---|
@@ -8,10 +8,12 @@ item 9). Presets are data; every variant derives from `default` with `dataclasse
 | `no_geometry` | only levels 2, 3, 4 feed the head | yes (colour) |
 | `no_semantics` | no stage 1: the encoder is trained by the place loss alone (no cache) | no |
 | `fixed_density` | 4,096 points, no colour (as PointNetVLAD / MinkLoc3D inputs) | yes (no colour) |
-| `demo` | small CPU run on the synthetic world (`cgisnet demo`): 2 rescan negatives, no size quota, 5 epochs × 128 tuples, no input variation | yes (stage-1 demo) |
+| `demo` | small CPU run on the synthetic world (`cgisnet demo`): the official tuple rule without the size quota (a GPU-memory control), lr 1e-3, 4 tuples per step, 5 epochs × 128 tuples, no input variation | yes (stage-1 demo) |
 | `demo_no_semantics` | the no-semantics variant at demo size (1 epoch × 32 tuples) | no |
 | `bench` | `cgisnet bench`: the demo's rules with the official input variation (4 cached draws), every anchor once per epoch, 4 epochs, LR × 0.9 | yes (stage-1 bench) |
 | `bench_no_semantics`, `bench_no_colour`, `bench_no_geometry`, `bench_fixed_density` | the variants at bench size | as their paper presets |
+| `study` | `cgisnet study` (the data-scaling study): `bench` with at most 1,500 tuples an epoch and 6 epochs, so every train-set size from 25 rooms on gets the same budget | yes (shared by every size) |
+| `study_no_semantics`, `study_no_colour`, `study_no_geometry`, `study_fixed_density` | the variants at study size (w/o semantics: 3 epochs × 500 tuples, uncached) | as their paper presets |
 
 Every preset starts NetVLAD's clusters from k-means of the training points (`head_init`); the
 official random init is `--set head_init.clusters=random` (it fits far slower: docs/fitting.md).
@@ -157,7 +159,9 @@ _NO_TRAINED_ENCODER = dict(encoder=EncoderConfig(train=True), cache=CacheConfig(
 _DEMO = replace(
     _DEFAULT,
     name="CGiS-Net (demo)",
-    tuples=TupleConfig(rescan_negatives=2),  # the test protocol counts rescans as wrong
+    # The official tuple rule (no rescan negatives) without the size quota, the authors' GPU
+    # memory control: a CPU has no such limit, and a small world cannot always fill it.
+    tuples=TupleConfig(),
     optimiser=AdamConfig(lr=1e-3),
     tuples_per_step=4,
     max_tuples_per_epoch=128,
@@ -173,6 +177,14 @@ _BENCH = replace(
     cache=CacheConfig(variants=4),
     optimiser=AdamConfig(lr=1e-3, lr_decay=0.9),
     loop=LoopConfig(epochs=4),
+)
+
+
+_STUDY = replace(
+    _BENCH,
+    name="CGiS-Net (study)",
+    max_tuples_per_epoch=1500,  # the same budget at every train-set size from 25 rooms on
+    loop=LoopConfig(epochs=6),
 )
 
 
@@ -216,5 +228,8 @@ PRESETS: dict[str, PlaceConfig] = {
     "bench": _BENCH,
     "bench_no_semantics": _small_no_semantics(_BENCH, "bench", tuples=128, epochs=2),
     **{f"bench_{k}": v for k, v in _ablations(_BENCH, "bench, ").items()},
+    "study": _STUDY,
+    "study_no_semantics": _small_no_semantics(_STUDY, "study", tuples=500, epochs=3),
+    **{f"study_{k}": v for k, v in _ablations(_STUDY, "study, ").items()},
 }
 """Named stage-2 configurations."""
