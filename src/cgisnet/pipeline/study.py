@@ -33,6 +33,26 @@ STUDY_FILE = "study.json"
 STUDY_WORLD = SynthConfig(scenes=170, train_fraction=100 / 170, val_fraction=20 / 170)
 """100 train rooms (2.1 scans each on average), 20 val and 50 test rooms of one scan each."""
 
+UNSEEN_WORLD = SynthConfig(
+    scenes=30,
+    seed=2027,
+    train_fraction=0.0,
+    val_fraction=0.0,
+    color_width=640,
+    color_height=480,
+    styles_per_room_type=4,
+    room_colour_jitter=0.08,
+    room_size_spread=0.25,
+    furniture_size_jitter=0.2,
+    exposure_spread=0.3,
+    white_balance_spread=0.1,
+    walk_speed_m_s=0.5,
+    camera_height_m=(1.0, 1.8),
+)
+"""A world the study never trains on: another seed (rooms, colour schemes, trajectories), twice
+the colour resolution, twice the exposure and white-balance spread, larger rooms and furniture
+spread, a faster and wider-ranging operator; its 28 test rooms have one scan each."""
+
 STUDY_RUN = replace(
     BENCH,
     stage2_preset="study",
@@ -67,7 +87,7 @@ class StudyConfig:
     """ScanNet-layout folders of other data (e.g. an imported real RGB-D sequence,
     `cgisnet import-rgbd`) on which the largest size's methods are evaluated too: every scan of a
     folder without split lists is a test scan."""
-    transfer_world: SynthConfig | None = None
+    transfer_world: SynthConfig | None = field(default_factory=lambda: UNSEEN_WORLD)
     """A world made with a seed and settings the training never saw, on whose test split the
     largest size's methods are evaluated too; None: none."""
     results_md: Path | None = Path("docs/results.md")
