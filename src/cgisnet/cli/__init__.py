@@ -3,7 +3,9 @@
 Each subcommand lives in its own module, which exposes `add_arguments(parser)` and `run(args) -> int`;
 this file only wires them up (modules are imported lazily so `cgisnet --help` stays fast) and is
 the one error path: a `CgisnetError` (bad input, bad config, missing file) becomes one line on
-stderr and exit code 1; anything else is a bug and raises with its traceback.
+stderr and exit code 1, and so does what the machine does to a run (a full disk, a worker killed
+by the system); Ctrl-C exits 130 with one line; anything else is a bug and raises with its
+traceback.
 """
 
 from __future__ import annotations
@@ -12,9 +14,11 @@ import argparse
 import importlib
 import logging
 import sys
+from concurrent.futures.process import BrokenProcessPool
 
 from cgisnet.cli.options import CONFIG_ONLY_FLAGS, print_error, relax_required
-from cgisnet.io.errors import CgisnetError
+from cgisnet.io.atomic import DISK_FULL_ERRNOS
+from cgisnet.io.errors import CgisnetError, ResourceError, disk_full
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -120,3 +124,32 @@ def main(argv: list[str] | None = None) -> int:
     except CgisnetError as exc:  # the user's input, config or paths: one line, not a traceback
         print_error(args.command, exc)
         return 1
+    except OSError as exc:  # a full disk met outside the atomic writers (faiss, a folder swap)
+        if exc.errno not in DISK_FULL_ERRNOS:
+            raise
+        print_error(args.command, disk_full(exc.filename or _out_of(args)))
+        return 1
+    except BrokenProcessPool:  # a worker killed by the system (the OOM killer, kill -9)
+        print_error(args.command, WORKER_DIED)
+        return 1
+    except KeyboardInterrupt:  # Ctrl-C: what was written is whole (atomic writes); no traceback
+        print(
+            f"cgisnet {args.command}: interrupted; files written so far are complete, "
+            "and running the command again resumes or redoes the rest",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+
+
+EXIT_INTERRUPTED = 130
+"""The shell's status for a command stopped by SIGINT (128 + 2)."""
+
+WORKER_DIED = ResourceError(
+    "a worker process died (killed by a signal, e.g. the out-of-memory killer); what was "
+    "finished is kept: run the command again, with fewer --workers if memory is short"
+)
+
+
+def _out_of(args: argparse.Namespace) -> str:
+    """The output the command was writing (its --out, else the current folder)."""
+    return str(getattr(args, "out", None) or getattr(args, "database", None) or ".")

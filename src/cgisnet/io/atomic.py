@@ -6,6 +6,7 @@ final name. (Whole folders: `atomic_folder`.)
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import secrets
 from collections.abc import Iterator
@@ -13,6 +14,8 @@ from pathlib import Path
 from typing import IO
 
 import numpy as np
+
+from cgisnet.io.errors import disk_full
 
 
 @contextlib.contextmanager
@@ -34,10 +37,29 @@ def atomic_open(path: str | Path, mode: str = "wb", fsync: bool = False) -> Iter
                 f.flush()
                 os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if _disk_full(exc, path.parent):
+            raise disk_full(path) from exc
         raise
+
+
+DISK_FULL_ERRNOS = (errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC))
+
+
+def _disk_full(exc: BaseException, folder: Path) -> bool:
+    """Whether a failed write failed for want of space: ENOSPC / EDQUOT, or (torch's writer
+    turns it into a RuntimeError) any error of a write that left no free block."""
+    if isinstance(exc, OSError):
+        return exc.errno in DISK_FULL_ERRNOS
+    if not isinstance(exc, RuntimeError):
+        return False
+    try:
+        st = os.statvfs(folder)
+    except (OSError, AttributeError):
+        return False
+    return st.f_bavail == 0
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:

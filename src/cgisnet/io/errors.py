@@ -6,7 +6,8 @@ anything else is a bug and raises with its traceback. Library code raises the mo
 - `FormatError(path, field, expected, found)`: a file on disk does not follow its format;
 - `ConfigError`: a configuration value, preset or override that cannot be used;
 - `MissingInputError`: a file or folder the user named (or an artifact it needs) is not there;
-- `InputError`: any other bad input (a dataset that cannot be trained on, an empty split …).
+- `InputError`: any other bad input (a dataset that cannot be trained on, an empty split …);
+- `ResourceError`: the machine ran out of something (disk space, a worker killed by the system).
 
 They subclass the builtin errors a caller would naturally catch (`ValueError`,
 `FileNotFoundError`), so `except ValueError` keeps working around library calls.
@@ -35,6 +36,26 @@ class MissingInputError(CgisnetError, FileNotFoundError):
 
 class OutputExistsError(CgisnetError, FileExistsError):
     """The output folder holds something this step would not overwrite."""
+
+
+class ResourceError(CgisnetError, OSError):
+    """The machine, not the input, stopped the step: a full disk, a worker killed (OOM killer)."""
+
+
+def disk_full(path: str | Path) -> ResourceError:
+    """The error for a write to `path` that found its disk full, naming the free space left."""
+    import shutil
+
+    path = Path(path)
+    folder = next((p for p in (path, *path.parents) if p.is_dir()), Path("."))
+    try:
+        free = f"{shutil.disk_usage(folder).free / 2**20:,.1f} MiB free"
+    except OSError:
+        free = "free space unknown"
+    return ResourceError(
+        f"{path}: no space left on the device holding {folder} ({free}); nothing was "
+        "half-written: free some space and run the command again"
+    )
 
 
 class FormatError(InputError):

@@ -12,7 +12,8 @@ from typing import Any, Literal
 import numpy as np
 
 from cgisnet.io.atomic import atomic_write_bytes
-from cgisnet.io.errors import FormatError, MissingInputError
+from cgisnet.io.errors import FormatError
+from cgisnet.io.files import read_regular_bytes
 
 
 def to_jsonable(
@@ -77,16 +78,18 @@ JSON_LIMITS = "JSON within Python's limits (integers under 4300 digits, nesting 
 """What `json.loads` refuses in valid JSON (a ValueError, a RecursionError), as errors say it."""
 
 
+JSON_MAX_BYTES = 1 << 30
+"""The largest JSON artifact read (a ScanNetPR manifest is ~20 MB): a larger file, or one that
+is not a regular file (`/dev/zero`, a FIFO), is refused before it is read (`io.files`)."""
+
+
 def read_json(path: str | Path, what: str = "a JSON file") -> Any:
-    """Read a JSON artifact; a missing file is a MissingInputError, a malformed one a
-    FormatError (both name the file)."""
+    """Read a JSON artifact; a missing file is a MissingInputError, a malformed one (or one that
+    is not a regular file of a plausible size) a FormatError (both name the file)."""
     path = Path(path)
+    data = read_regular_bytes(path, what, JSON_MAX_BYTES)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MissingInputError(f"{path}: no such file ({what})") from None
-    except IsADirectoryError:
-        raise FormatError(path, "file", what, "a folder") from None
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise FormatError(path, "content", "UTF-8 JSON", str(exc)) from exc
     try:

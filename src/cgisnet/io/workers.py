@@ -57,6 +57,9 @@ def worker_pool(workers: int, inherited_fds: Sequence[int] = ()) -> ProcessPoolE
 
 def _start_worker(parent_pid: int, fds: list[int]) -> None:
     _held_fds.extend(fds)
+    # Ctrl-C reaches the whole process group: a worker ends at once, silently (no traceback of
+    # its own), and the parent alone answers it (one line, exit 130)
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
     if sys.platform.startswith("linux"):
         _set_parent_death_signal(signal.SIGKILL)
     if os.getppid() != parent_pid:  # the parent died before the death signal was armed

@@ -193,7 +193,10 @@ class PlaceDatabase:
         folder = Path(folder)
 
         def write(tmp: Path, checkpoint) -> None:
-            faiss.write_index(self.index, str(tmp / INDEX_NAME))
+            # serialised here and written by Python: faiss's own write takes no path that is not
+            # valid UTF-8 (a TypeError), and the bytes are the same
+            with open(tmp / INDEX_NAME, "wb") as f:
+                f.write(faiss.serialize_index(self.index).tobytes())
             fsync_path(tmp / INDEX_NAME)
             checkpoint()
             lines = [json.dumps(r, sort_keys=True, allow_nan=False) + "\n" for r in self._metadata]

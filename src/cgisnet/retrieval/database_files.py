@@ -16,7 +16,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from cgisnet.io.errors import FormatError
+from cgisnet.io.errors import FormatError, MissingInputError
+from cgisnet.io.files import check_regular, read_regular_bytes
 from cgisnet.io.jsonio import JSON_LIMITS, read_json, to_jsonable
 
 DATABASE_FORMAT = "cgisnet.place_database/1"
@@ -97,16 +98,19 @@ def read_checked(path: Path, entry: Any, manifest_path: Path) -> bytes:
     """
     if not isinstance(entry, dict) or not isinstance(entry.get("sha256"), str):
         raise FormatError(manifest_path, f"files.{path.name}", "an entry with its sha256")
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError as exc:
+    size = entry.get("bytes")
+    if not isinstance(size, int) or isinstance(size, bool) or size < 0:
         raise FormatError(
-            path, "file", f"present (listed in {manifest_path.name})", "missing"
-        ) from exc
-    except OSError as exc:
-        raise FormatError(path, "file", "a readable file", str(exc)) from exc
-    if len(data) != entry.get("bytes"):
-        raise FormatError(path, "size", f"{entry.get('bytes')} bytes", f"{len(data)} bytes")
+            manifest_path, f"files.{path.name}.bytes", "a size in bytes", _shown(size)
+        )
+    what = f"listed in {manifest_path.name}"
+    try:  # a regular file of the recorded size, checked before a byte is read (not /dev/zero)
+        found = check_regular(path, what)
+    except MissingInputError as exc:
+        raise FormatError(path, "file", f"present ({what})", "missing") from exc
+    data = read_regular_bytes(path, what, size) if found == size else b""
+    if len(data) != size:
+        raise FormatError(path, "size", f"{size} bytes", f"{found} bytes")
     if hashlib.sha256(data).hexdigest() != entry["sha256"]:
         raise FormatError(path, "sha256", entry["sha256"], "a different checksum (corrupt file)")
     return data
