@@ -54,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
         database=args.database,
         all_in_database=args.all_in_database,
         factory=cfg.protocol.factory,
+        metric=cfg.protocol.metric,
         batch_size=cfg.batch_size,
         method_spec=str(args.method),
         progress=not args.no_progress,

@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from cgisnet.geometry.grid import grid_subsample
+from cgisnet.io.bounds import MAX_COUNT, check_between, check_seed
 from cgisnet.io.cloud import Cloud
 from cgisnet.io.errors import InputError
 from cgisnet.io.hashing import key_seed
@@ -52,6 +53,9 @@ class InputConfig:
         # A cap of 0 (or less) would hand the network empty clouds, which fails far from here.
         if self.max_points is not None and self.max_points < 1:
             raise ValueError(f"max_points must be >= 1 or null, got {self.max_points}")
+        if self.max_points is not None:
+            check_between("max_points", self.max_points, 1, MAX_COUNT)
+        check_seed("seed", self.seed)
 
     @property
     def in_features_dim(self) -> int:

@@ -22,6 +22,7 @@ import ast
 import dataclasses
 import inspect
 import json
+import math
 import textwrap
 import typing
 from collections.abc import Mapping, Sequence
@@ -31,6 +32,7 @@ from typing import Any
 import dacite
 
 from cgisnet.io.errors import ConfigError
+from cgisnet.io.jsonio import JSON_LIMITS, read_json
 
 
 def _int_as_float(value: Any) -> Any:
@@ -84,15 +86,73 @@ def _check_keys(cls: type, data: Any, where: str, source: str) -> None:
 
 
 def config_from_dict(cls: type, data: Any, source: str = "config") -> Any:
-    """`cls` built from plain data, strictly (see the module docstring)."""
+    """`cls` built from plain data, strictly (see the module docstring): every number finite,
+    no `true` where an integer is asked for (`check_values`), then each section's own checks."""
     _check_keys(cls, data, "", source)
     try:
-        return dacite.from_dict(cls, dict(data), _DACITE)
+        _check_plain(cls, data, "")
+        cfg = dacite.from_dict(cls, dict(data), _DACITE)
     except dacite.DaciteError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     except (ValueError, TypeError) as exc:  # a dataclass's own checks (__post_init__)
         where = _refusing_section(cls, data)
         raise ConfigError(f"{source}: {where + ': ' if where else ''}{exc}") from None
+    return cfg
+
+
+def _allows(tp: Any, kind: type) -> bool:
+    """Whether a field type admits values of `kind` (bool: only where bool or Any is named)."""
+    if tp is Any or tp is kind:
+        return True
+    return any(_allows(arg, kind) for arg in typing.get_args(tp) if arg is not Ellipsis)
+
+
+def _items_type(tp: Any) -> Any:
+    """The element type of a `tuple[X, ...]` / `list[X]` field (Any when unknown)."""
+    for option in (tp, *typing.get_args(tp)):
+        if typing.get_origin(option) in (tuple, list):
+            args = [a for a in typing.get_args(option) if a is not Ellipsis]
+            return args[0] if len(args) == 1 else Any
+    return Any
+
+
+def _check_leaf(tp: Any, value: Any, name: str) -> None:
+    if isinstance(value, bool):
+        if not _allows(tp, bool):
+            kind = str(getattr(tp, "__name__", None) or tp).replace("typing.", "")
+            raise ValueError(f"{name}: expected {kind}, found {json.dumps(value)}")
+    elif isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"{name}: expected a finite number, found {value}")
+    elif isinstance(value, list | tuple):
+        for i, item in enumerate(value):
+            _check_leaf(_items_type(tp), item, f"{name}[{i}]")
+    elif isinstance(value, Mapping):
+        for key, item in value.items():
+            _check_leaf(Any, item, f"{name}.{key}")
+
+
+def _check_plain(cls: type, data: Mapping, where: str) -> None:
+    """`check_values` on plain data, before it is built (naming section and field)."""
+    hints = _hints(cls)
+    for key, value in data.items():
+        nested = _nested_type(hints[key])
+        if nested is not None and isinstance(value, Mapping):
+            _check_plain(nested, value, f"{where}{key}.")
+        else:
+            _check_leaf(hints[key], value, f"{where}{key}")
+
+
+def check_values(cfg: Any) -> None:
+    """Every number of a config dataclass finite, no bool where the field is none (JSON `true`
+    is a Python int): a ValueError naming the field (`config_from_dict` checks the plain data
+    the same way; a `__post_init__` calls this for configs built in code)."""
+    hints = _hints(type(cfg))
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            check_values(value)
+        else:
+            _check_leaf(hints[f.name], value, f.name)
 
 
 def _refusing_section(cls: type, data: Mapping, where: str = "") -> str:
@@ -112,7 +172,7 @@ def _refusing_section(cls: type, data: Mapping, where: str = "") -> str:
     return ""
 
 
-def parse_value(text: str) -> Any:
+def parse_value(text: str, name: str = "--set value") -> Any:
     """A `--set` value: JSON when it parses (numbers, true/false/null, lists, objects), else the
     string itself; `none` / `True` / `False` are accepted too."""
     lowered = {"none": None, "true": True, "false": False}
@@ -122,6 +182,9 @@ def parse_value(text: str) -> Any:
         return json.loads(text)
     except json.JSONDecodeError:
         return text
+    except (ValueError, RecursionError) as exc:  # valid JSON past Python's limits
+        shown = f"{text[:20]!r}… ({len(text)} characters)" if len(text) > 40 else repr(text)
+        raise ConfigError(f"{name}: expected {JSON_LIMITS}, found {shown}: {exc}"[:300]) from None
 
 
 def apply_override(cls: type, data: dict, assignment: str) -> dict:
@@ -140,7 +203,7 @@ def apply_override(cls: type, data: dict, assignment: str) -> dict:
                 f"--set {path}: {where} has no field {key!r} (fields: {', '.join(names)})"
             )
         if depth == len(keys) - 1:
-            node[key] = parse_value(text)
+            node[key] = parse_value(text, f"--set {path}")
             break
         kind = _nested_type(_hints(kind)[key])
         if kind is None:
@@ -164,8 +227,6 @@ def _merge(base: dict, update: Mapping) -> dict:
 def read_config_file(path: str | Path) -> dict:
     """The config held by a JSON file: a bare config object, or a run / build record whose
     `config` key holds it (so a run's `config.json` re-runs it)."""
-    from cgisnet.io.jsonio import read_json
-
     doc = read_json(path, "a config file")
     if isinstance(doc, dict) and isinstance(doc.get("config"), dict):
         return doc["config"]

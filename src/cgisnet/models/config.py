@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+from cgisnet.io.bounds import check_between, check_grid, check_seed
 from cgisnet.kpconv.blocks import parse_block_name
 from cgisnet.kpconv.pyramid import PyramidConfig
 
@@ -124,6 +125,11 @@ class KPConvConfig:
         for name in ("num_kernel_points", "num_classes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        # the kernel disposition needs a centre and one free point (kpconv.kernel_points)
+        check_between("num_kernel_points", self.num_kernel_points, 2, 1024)
+        check_between("first_features_dim", self.first_features_dim, 4, 2**16)
+        check_grid("first_subsampling_dl_m", self.first_subsampling_dl_m)
+        check_seed("seed", self.seed)
         for name in ("first_subsampling_dl_m", "conv_radius", "deform_radius", "kp_extent"):
             if not getattr(self, name) > 0:  # `not >` also refuses NaN
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")

@@ -1,6 +1,6 @@
 """`PlaceDatabase`: descriptors in a faiss index, one metadata record per entry, saved as one folder.
 
-This is the only module of the project that imports faiss. Vocabulary is faiss's: `xb` database
+This module and `faiss_index` (the factory check, metrics) are the only ones importing faiss. Vocabulary is faiss's: `xb` database
 vectors, `xq` queries, `k`, `D, I = db.search(xq, k)`, index factory strings (`"Flat"` exact,
 `"IVF1024,PQ32"` / `"HNSW32"` for large maps) and a metric (`"l2"` or `"ip"`) stated and recorded.
 
@@ -39,10 +39,9 @@ from cgisnet.retrieval.database_files import (
     read_checked,
     read_manifest,
 )
+from cgisnet.retrieval.faiss_index import METRICS, faiss_reason, set_polysemous_training
 
 log = logging.getLogger(__name__)
-
-METRICS = {"l2": faiss.METRIC_L2, "ip": faiss.METRIC_INNER_PRODUCT}
 
 
 def _as_matrix(x: np.ndarray, dim: int | None, name: str) -> np.ndarray:
@@ -81,7 +80,7 @@ class PlaceDatabase:
             self.index = faiss.index_factory(self.dim, factory, METRICS[metric])
         except RuntimeError as exc:
             raise ValueError(f"faiss cannot build index factory {factory!r}: {exc}") from exc
-        _set_polysemous_training(self.index, polysemous_training)
+        set_polysemous_training(self.index, polysemous_training)
         self._metadata: list[dict] = []
 
     @classmethod
@@ -270,7 +269,7 @@ class PlaceDatabase:
                     manifest_path,
                     "search_parameters",
                     f"parameters of a {db.factory} index",
-                    str(exc).rsplit(":", 1)[-1].strip()[:200],  # faiss: "Error in … at …: why"
+                    faiss_reason(exc),
                 ) from exc
         return db
 
@@ -281,15 +280,3 @@ def _inode(path: Path) -> int | None:
         return path.stat().st_ino
     except FileNotFoundError:
         return None
-
-
-def _set_polysemous_training(index, enabled: bool) -> None:
-    """Set `do_polysemous_training` on the PQ index inside `index`, wherever it sits."""
-    candidates = [faiss.downcast_index(index)]
-    try:
-        candidates.append(faiss.extract_index_ivf(index))
-    except RuntimeError:  # not an IVF index
-        pass
-    for candidate in candidates:
-        if hasattr(candidate, "do_polysemous_training"):
-            candidate.do_polysemous_training = enabled

@@ -18,11 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from cgisnet.io.artifacts import GroundTruth
+from cgisnet.io.bounds import MAX_COUNT, check_between
 from cgisnet.io.errors import InputError
 from cgisnet.io.manifest import Keyframe, Manifest
 from cgisnet.retrieval.database import PlaceDatabase
 from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.retrieval.describer import Describer
+from cgisnet.retrieval.faiss_index import METRICS, check_factory
 from cgisnet.retrieval.protocol import DEFAULT_KS, KeyframeTable, evaluate_retrieval
 from cgisnet.retrieval.results import make_results, write_results
 
@@ -51,6 +53,10 @@ class ProtocolConfig:
             raise ValueError(f"ks must hold at least one rank, each >= 1, got {list(self.ks)}")
         if self.store_k < 1:
             raise ValueError(f"store_k must be >= 1, got {self.store_k}")
+        check_between("store_k", max(self.store_k, *self.ks), 1, MAX_COUNT)
+        if self.metric not in METRICS:
+            raise ValueError(f"metric must be one of {sorted(METRICS)}, got {self.metric!r}")
+        check_factory(self.factory, self.metric)
 
     def record(self, truth: GroundTruth) -> dict:
         """What results.json records of the protocol: these settings and the ground truth's
@@ -104,6 +110,7 @@ def evaluate_descriptors(
     x = np.ascontiguousarray(descriptors, np.float32)
     if len(x) != len(keyframes):
         raise ValueError(f"{len(x)} descriptors for {len(keyframes)} keyframes")
+    check_factory(cfg.factory, cfg.metric, x.shape[1])
     table = KeyframeTable.from_keyframes(keyframes)
     db_idx, q_idx, matches = split_indices(keyframes, truth)
     meta = [
@@ -189,6 +196,7 @@ def evaluate_split(
     """`cgisnet evaluate`: describe the split's keyframes, apply the protocol, write results.json
     to `out`; returns the results document."""
     split_data = EvaluationSplit.open(dataset, split)  # fails before describing if incomplete
+    check_factory(cfg.factory, cfg.metric, describer.dim)  # and so does a factory of another dim
     x, seconds = describe_keyframes(
         describer,
         split_data.manifest,

@@ -23,6 +23,7 @@ from cgisnet.io.errors import FormatError, MissingInputError, OutputExistsError
 from cgisnet.io.manifest import Keyframe, Manifest
 from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.retrieval.describer import Describer
+from cgisnet.retrieval.faiss_index import check_factory
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +50,7 @@ def extract_split(
     database: str | Path | None = None,
     all_in_database: bool = False,
     factory: str = "Flat",
+    metric: str = "l2",
     batch_size: int = 16,
     method_spec: str = "",
     progress: bool = True,
@@ -57,6 +59,7 @@ def extract_split(
     database of the split's evaluation-database keyframes (every keyframe: `all_in_database`)."""
     if database is not None:  # before describing: the save at the end would refuse it
         check_database_target(Path(database))
+        check_factory(factory, metric, describer.dim)
     manifest = Manifest.read(dataset)
     keyframes = manifest.require_split(split)
     x, seconds = describe_keyframes(
@@ -88,7 +91,7 @@ def extract_split(
         wanted = None if all_in_database else set(manifest.ground_truth(split).database)
         rows = [i for i, kf in enumerate(keyframes) if wanted is None or kf.id in wanted]
         records = database_records(manifest, [keyframes[i] for i in rows], describer.name)
-        db = PlaceDatabase.build(x[rows], records, factory)
+        db = PlaceDatabase.build(x[rows], records, factory, metric)
         db.save(database)
         size = len(db)
     return Extraction(keys, x, per_cloud, size)

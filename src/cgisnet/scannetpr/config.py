@@ -6,6 +6,9 @@ import dataclasses
 from dataclasses import dataclass, fields
 from typing import Any, Literal
 
+from cgisnet.io.bounds import MAX_COUNT, check_between, check_grid
+from cgisnet.io.config import check_values
+
 CROP_RECIPES = ("official", "visible")
 SEGMENTATION_SPLITS = ("train", "val")
 """Splits whose scans also store every usable candidate frame (`segmentation_frames`)."""
@@ -103,6 +106,25 @@ class BuildConfig:
         for name in ("keyframe_images", "points4096", "points8192"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        self._check_ranges()
+
+    def _check_ranges(self) -> None:
+        """Finite values in the ranges a build can use (the lengths in metres, up to 1 km)."""
+        check_values(self)
+        check_grid("grid_m", self.grid_m)
+        check_between("frame_step", self.frame_step, 1, MAX_COUNT)
+        check_between("min_points", self.min_points, 0, MAX_COUNT)
+        for name in ("keyframe_centroid_m", "keyframe_camera_m", "depth_tolerance_m"):
+            check_between(name, getattr(self, name), 0, 1000)
+        check_between("depth_tolerance_frac", self.depth_tolerance_frac, 0, 1)
+        for name in ("sphere_radius_m", "visible_far_m", "positive_m", "negative_m"):
+            check_between(name, getattr(self, name), 0, 1000)
+        for name in ("database_m", "success_m", "depth_max_m"):
+            value = getattr(self, name)
+            if value is not None and not 0 < value <= 1000:
+                raise ValueError(f"{name} must be in (0, 1000], got {value}")
+        if self.keyframe_rotation_deg is not None:
+            check_between("keyframe_rotation_deg", self.keyframe_rotation_deg, 0, 360)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict of every field."""

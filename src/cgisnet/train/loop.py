@@ -34,6 +34,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from cgisnet.io.bounds import MAX_COUNT, MAX_THREADS, check_between, check_seed
 from cgisnet.io.config import config_to_dict
 from cgisnet.io.jsonio import write_json
 from cgisnet.io.layout import RunLayout
@@ -79,6 +80,11 @@ class LoopConfig:
             raise ValueError("need epochs >= 0, val_every >= 1 and checkpoint_every >= 0")
         if self.num_workers < 0 or (self.num_threads is not None and self.num_threads < 1):
             raise ValueError("need num_workers >= 0 and num_threads >= 1 (or None)")
+        if self.num_threads is not None:
+            check_between("num_threads", self.num_threads, 1, MAX_THREADS)
+        check_between("num_workers", self.num_workers, 0, MAX_THREADS)
+        check_between("epochs", self.epochs, 0, MAX_COUNT)
+        check_seed("seed", self.seed)
 
 
 RESUMABLE = (

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from cgisnet.data.inputs import InputConfig
+from cgisnet.io.bounds import MAX_COUNT, check_between
 from cgisnet.models.config import PRESETS as NETWORKS
 from cgisnet.models.config import KPConvConfig
 from cgisnet.train.loop import LoopConfig
@@ -74,6 +75,10 @@ class SegmentationBatchConfig:
             raise ValueError(f"epoch_steps must be >= 1 or null, got {self.epoch_steps}")
         if self.batch_num < 1 or self.calibration_clouds < 1:
             raise ValueError("need batch_num >= 1 and calibration_clouds >= 1")
+        check_between("batch_num", self.batch_num, 1, 4096)  # clouds per batch
+        check_between("calibration_clouds", self.calibration_clouds, 1, MAX_COUNT)
+        if self.epoch_steps is not None:
+            check_between("epoch_steps", self.epoch_steps, 1, MAX_COUNT)
         if not 0 < self.neighbor_untouched_ratio <= 1:
             raise ValueError(
                 f"neighbor_untouched_ratio must be in (0, 1], got {self.neighbor_untouched_ratio}"
