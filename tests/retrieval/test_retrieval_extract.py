@@ -14,7 +14,8 @@ from cgisnet.io.manifest import Manifest
 from cgisnet.methods.histogram import HistogramDescriptor
 from cgisnet.methods.random import RandomDescriptor
 from cgisnet.retrieval.describe import describe_keyframes
-from cgisnet.retrieval.extract import aligned_to, extract_split, load_descriptors, save_descriptors
+from cgisnet.retrieval.descriptor_file import aligned_to, load_descriptors, save_descriptors
+from cgisnet.retrieval.extract import extract_split
 
 
 @pytest.fixture(scope="module")

@@ -11,13 +11,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from cgisnet.methods.registry import is_checkpoint_spec, load_describer
+from cgisnet.retrieval.descriptor_file import aligned_to, load_descriptors
 from cgisnet.retrieval.evaluate import (
     EvaluateConfig,
     EvaluationSplit,
     ProtocolConfig,
     evaluate_split,
 )
-from cgisnet.retrieval.extract import aligned_to, load_descriptors
 
 
 def evaluate_method(

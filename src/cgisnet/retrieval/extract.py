@@ -4,13 +4,11 @@ place database of them.
 Keyframes come in manifest order (split, scan, keyframe order: the order the protocol's greedy
 database walks). Clouds are read from the build's PLYs as stored (camera frame, zero-meaned);
 capping or subsampling points is the describer's business. Descriptors are saved as one `.npz`
-(`keys` unicode, `descriptors` float32, plus the method, its config as JSON, the split and the
-time per cloud), readable with `np.load(allow_pickle=False)`.
+(`retrieval.descriptor_file`), readable with `np.load(allow_pickle=False)`.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -18,16 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from cgisnet.io.atomic import atomic_open
-from cgisnet.io.errors import FormatError, MissingInputError, OutputExistsError
+from cgisnet.io.errors import OutputExistsError
 from cgisnet.io.manifest import Keyframe, Manifest
 from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.retrieval.describer import Describer
+from cgisnet.retrieval.descriptor_file import save_descriptors
 from cgisnet.retrieval.faiss_index import check_factory
 
 log = logging.getLogger(__name__)
-
-DESCRIPTORS_FORMAT = "cgisnet.descriptors/1"
 
 
 @dataclass(frozen=True)
@@ -141,96 +137,3 @@ def database_records(manifest: Manifest, keyframes: Sequence[Keyframe], method: 
         }
         for kf in keyframes
     ]
-
-
-# ---------------------------------------------------------------- descriptor files
-
-
-@dataclass(frozen=True)
-class DescriptorFile:
-    """What `save_descriptors` writes."""
-
-    keys: list[str]
-    descriptors: np.ndarray
-    method: str
-    config: dict
-    split: str
-    seconds_per_cloud: float
-
-
-def save_descriptors(
-    path: str | Path,
-    keys: Sequence[str],
-    descriptors: np.ndarray,
-    *,
-    method: str,
-    config: dict | None = None,
-    split: str = "",
-    seconds_per_cloud: float = 0.0,
-) -> Path:
-    """Write the `.npz` atomically (temp file in the same folder, then rename); no pickles."""
-    path = Path(path)
-    x = np.ascontiguousarray(descriptors, np.float32)
-    if x.ndim != 2 or len(x) != len(keys):
-        raise ValueError(f"{len(keys)} keys but descriptors of shape {x.shape}")
-    arrays = {
-        "format": np.array(DESCRIPTORS_FORMAT),
-        "keys": np.array([str(k) for k in keys], dtype=np.str_).reshape(len(keys)),
-        "descriptors": x,
-        "method": np.array(str(method)),
-        "config": np.array(json.dumps(config or {}, sort_keys=True)),
-        "split": np.array(str(split)),
-        "seconds_per_cloud": np.array(float(seconds_per_cloud), np.float64),
-    }
-    with atomic_open(path, "wb") as f:
-        np.savez(f, **arrays)
-    return path
-
-
-def load_descriptors(path: str | Path) -> DescriptorFile:
-    """Read a `.npz` written by `save_descriptors` (FormatError naming what is wrong)."""
-    path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {name: data[name] for name in data.files}
-    except FileNotFoundError:
-        raise MissingInputError(f"{path}: no such descriptors file") from None
-    except (OSError, ValueError) as exc:
-        raise FormatError(path, "file", "a descriptors .npz", str(exc)) from exc
-    for name in ("keys", "descriptors"):
-        if name not in arrays:
-            raise FormatError(path, name, "an array", "absent")
-    keys, x = arrays["keys"], arrays["descriptors"]
-    if keys.ndim != 1 or keys.dtype.kind != "U":
-        raise FormatError(path, "keys", "a 1-d unicode array", f"{keys.dtype} {keys.shape}")
-    if x.ndim != 2 or len(x) != len(keys) or x.dtype != np.float32:
-        raise FormatError(
-            path, "descriptors", f"({len(keys)}, dim) float32", f"{x.dtype} {x.shape}"
-        )
-    text = str(arrays.get("config", np.array("{}")))
-    try:
-        config = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise FormatError(path, "config", "a JSON object", exc.msg) from exc
-    return DescriptorFile(
-        keys=[str(k) for k in keys],
-        descriptors=x,
-        method=str(arrays.get("method", np.array(""))),
-        config=config,
-        split=str(arrays.get("split", np.array(""))),
-        seconds_per_cloud=float(arrays.get("seconds_per_cloud", np.array(0.0))),
-    )
-
-
-def aligned_to(file: DescriptorFile, keys: Sequence[str], path: str | Path) -> np.ndarray:
-    """The file's descriptors in the order of `keys`; every key must be in the file."""
-    row = {k: i for i, k in enumerate(file.keys)}
-    missing = [k for k in keys if k not in row]
-    if missing:
-        raise FormatError(
-            path,
-            "keys",
-            f"every keyframe of the split ({len(keys)})",
-            f"{len(missing)} missing, e.g. {missing[:3]}",
-        )
-    return file.descriptors[np.array([row[k] for k in keys], np.int64)]
