@@ -13,7 +13,7 @@ import os
 import stat
 from pathlib import Path
 
-from cgisnet.io.errors import FormatError, MissingInputError
+from cgisnet.io.errors import FormatError, MissingInputError, OutputExistsError
 
 _KINDS = (
     (stat.S_ISDIR, "a folder"),
@@ -81,3 +81,20 @@ def read_regular_text(path: str | Path, what: str, max_bytes: int | None = None)
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise FormatError(path, "content", f"UTF-8 text ({what})", str(exc)) from None
+
+
+def refuse_symlinks(folder: str | Path, option: str = "--out") -> None:
+    """Refuse an output folder holding a symlink anywhere inside it (naming the first): a write
+    or an `--overwrite` through it would land outside the folder (in the input scans, say).
+    The folder itself may be a link; nothing the tools write is one."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return
+    for parent, dirs, files in os.walk(folder, followlinks=False):
+        for name in sorted([*dirs, *files]):
+            path = Path(parent) / name
+            if path.is_symlink():
+                raise OutputExistsError(
+                    f"{option} {folder}: {path} is a symlink (to {os.readlink(path)}); writing "
+                    f"through it would leave {option}: remove it, or choose another {option}"
+                )

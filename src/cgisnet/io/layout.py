@@ -28,7 +28,9 @@ A run folder (written by `cgisnet train-segmentation` and `cgisnet train-place` 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
+
+from cgisnet.io.errors import FormatError
 
 MANIFEST_NAME = "manifest.json"
 CONFIG_NAME = "config.json"
@@ -48,6 +50,9 @@ class BuildLayout:
     """Paths inside a build folder (relative paths are what the artifacts record)."""
 
     root: Path
+    outside: tuple[Path, ...] = ()
+    """Folders outside the build that its artifacts may name by absolute path (a build of the
+    authors' release reads the release's clouds where they are)."""
 
     @classmethod
     def of(cls, path: str | Path) -> BuildLayout:
@@ -130,8 +135,33 @@ class BuildLayout:
         return f"eval/{split}.json"
 
     def resolve(self, rel: str | Path) -> Path:
-        """An artifact's recorded path: relative paths are relative to the build folder."""
+        """An artifact's recorded path, relative to the build folder and confined to it: an
+        absolute path, a `..`, or a symlink leading out of the folder is a FormatError (a
+        manifest never makes a command read outside the build it was given)."""
+        return confined(self.root, rel, self.manifest, self.outside)
+
+    def recorded(self, rel: str | Path) -> Path:
+        """Where a scan record points, as written (the builder only stats it: is it current?)."""
         return self.root / rel
+
+
+def confined(root: Path, rel: str | Path, listed_in: Path, outside: tuple[Path, ...] = ()) -> Path:
+    """`root / rel` if `rel` is a relative path that stays inside `root` once every symlink is
+    followed (or an absolute one inside a folder of `outside`); else a FormatError naming
+    `listed_in` (the artifact that recorded `rel`)."""
+    text = str(rel)
+    parts = PurePosixPath(text.replace("\\", "/")).parts
+    absolute = PurePosixPath(text).is_absolute()
+    tops = [Path(p).resolve() for p in outside] if absolute else [root.resolve()]
+    if not parts or ".." in parts or "\0" in text or not tops:
+        raise FormatError(listed_in, "path", f"a path inside {root}", repr(text)[:120])
+    path = root / text
+    real = path.resolve()
+    if not any(real == top or top in real.parents for top in tops):
+        raise FormatError(
+            listed_in, "path", f"a path inside {root}", f"{text!r}, which leads to {real}"
+        )
+    return path
 
 
 def _point_kind(kind: str) -> str:

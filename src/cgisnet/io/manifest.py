@@ -24,7 +24,8 @@ from cgisnet.io.artifacts import (
     shown,
 )
 from cgisnet.io.errors import FormatError, InputError, MissingInputError
-from cgisnet.io.jsonio import read_json
+from cgisnet.io.files import read_regular_bytes
+from cgisnet.io.jsonio import JSON_MAX_BYTES, read_json
 from cgisnet.io.layout import POINT_KINDS, BuildLayout
 
 
@@ -99,7 +100,7 @@ class Manifest:
                 f"{path}: no such file (not a `cgisnet build` output folder, or its build has not "
                 "finished)"
             )
-        data = path.read_bytes()
+        data = read_regular_bytes(path, "a build manifest", JSON_MAX_BYTES)
         doc = require_format(read_json(path, "a build manifest"), path, MANIFEST_FORMAT)
         entries = doc.get("keyframes")
         if not isinstance(entries, list):
@@ -109,6 +110,10 @@ class Manifest:
         )
         _check_unique_ids(keyframes, path)
         _check_listings(doc, path)
+        sources = doc.get("sources")
+        if isinstance(sources, dict) and sources.get("format") == "scannetpr-release":
+            if isinstance(sources.get("scans"), str):  # its clouds stay in the release folder
+                layout = BuildLayout(layout.root, (Path(sources["scans"]),))
         return cls(layout, doc, keyframes, hashlib.sha256(data).hexdigest()[:16])
 
     @property

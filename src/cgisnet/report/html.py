@@ -15,6 +15,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from cgisnet.io.atomic import atomic_write_bytes
+from cgisnet.io.errors import FormatError
+from cgisnet.io.layout import confined
 from cgisnet.report.figures import write_thumbnail
 
 log = logging.getLogger(__name__)
@@ -40,14 +42,18 @@ document.getElementById('failures').addEventListener('change', function (e) {
 
 
 def cloud_path(results: dict, keyframe_id: str, data_root: str | Path | None = None) -> Path | None:
-    """Where the cloud PLY of a keyframe is: `keyframes[id].cloud`, relative to the data root."""
+    """Where the cloud PLY of a keyframe is: `keyframes[id].cloud`, relative to the data root
+    and confined to it (None, with a warning, for a path that leads out of it)."""
     entry = results.get("keyframes", {}).get(keyframe_id) or {}
     cloud = entry.get("cloud")
-    if not cloud:
-        return None
     root = data_root if data_root is not None else results.get("dataset", {}).get("root")
-    path = Path(cloud)
-    return path if path.is_absolute() or root is None else Path(root) / path
+    if not cloud or not isinstance(cloud, str) or not isinstance(root, str | Path):
+        return None
+    try:
+        return confined(Path(root), cloud, Path(root))
+    except FormatError as exc:
+        log.warning("keyframe %s: no figure of its cloud: %s", keyframe_id, exc)
+        return None
 
 
 def thumbnail_name(keyframe_id: str) -> str:

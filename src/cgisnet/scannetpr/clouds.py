@@ -21,7 +21,7 @@ import stat
 from pathlib import Path
 
 from cgisnet.io.artifacts import RECORD_FORMAT
-from cgisnet.io.errors import CgisnetError, FormatError
+from cgisnet.io.errors import CgisnetError, FormatError, ResourceError
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import read_json_or_none, write_json
 from cgisnet.io.layout import POINT_KINDS, BuildLayout
@@ -33,6 +33,7 @@ from cgisnet.scannetpr.fingerprint import tree_fingerprint
 from cgisnet.scannetpr.frames import INPUT_ERRORS, ScanFrames
 from cgisnet.scannetpr.keyframe_files import (
     OutputError,
+    check_made,
     keep_baseline_clouds,
     keep_image,
     write_cloud,
@@ -111,8 +112,8 @@ def damaged_clouds(out: Path, record: dict) -> list[str]:
 def _on_disk(layout: BuildLayout, rel: str, size) -> bool:
     """Whether `rel` is a regular file (of `size` bytes when the record carries it)."""
     try:
-        info = layout.resolve(rel).stat()
-    except (OSError, CgisnetError):  # missing, or a path that escapes the build
+        info = layout.recorded(rel).stat()
+    except (OSError, CgisnetError):  # missing
         return False
     return stat.S_ISREG(info.st_mode) and (size is None or info.st_size == size)
 
@@ -153,7 +154,7 @@ def build_scan(
         record.update(_build_into(scan_dir, partials, cfg, label_map_path, frames))
         record["status"] = "ok"
     except INPUT_ERRORS as exc:  # a scan that cannot be read is reported, never fatal for the build
-        if isinstance(exc, OutputError):  # the machine's problem, not the scan's: stop
+        if isinstance(exc, OutputError | ResourceError):  # the machine's problem: stop
             raise
         log.warning("scan %s failed: %s", scan_id, exc)
         record.update(
@@ -202,7 +203,9 @@ def _empty_folder(folder: Path | None) -> None:
 
 
 def _move_into_place(partial: Path | None, final: Path) -> None:
-    """Replace `final` by the finished `partial` folder (or just remove it, for None)."""
+    """Replace `final` by the finished `partial` folder (or just remove it, for None). Only a
+    folder of files the builder names is removed: anything else in it is refused, untouched."""
+    check_made(final)
     shutil.rmtree(final, ignore_errors=True)
     if partial is not None:
         partial.rename(final)

@@ -5,10 +5,13 @@ fields. A failed write raises `OutputError` (the machine's problem, not the scan
 from __future__ import annotations
 
 import logging
+import os
+import re
 from pathlib import Path
 
 from cgisnet.io.atomic import atomic_write_bytes
 from cgisnet.io.cloud import write_cloud_ply
+from cgisnet.io.errors import OutputExistsError, ResourceError
 from cgisnet.io.layout import BuildLayout
 from cgisnet.scannetpr.baseline_clouds import keep_baseline_clouds as baseline_clouds
 from cgisnet.scannetpr.config import BuildConfig
@@ -17,9 +20,9 @@ from cgisnet.scannetpr.frames import INPUT_ERRORS, FrameOutcome, ScanFrames, sto
 log = logging.getLogger(__name__)
 
 
-class OutputError(OSError):
+class OutputError(ResourceError):
     """Writing the build's own output failed (disk full, permissions): never recorded as a scan
-    failure, because it says nothing about the scan; it stops the build."""
+    failure, because it says nothing about the scan; it stops the build (in one line)."""
 
 
 def keep_image(image_dir: Path | None, scan, frame: int) -> dict:
@@ -90,3 +93,25 @@ def write_cloud(
         "num_sphere": crop.num_sphere,
         "recipe": cfg.crop,
     }
+
+
+MADE_NAME = re.compile(r"(\d{6}\.(ply|jpg|png)|\.\d{6}\.(ply|jpg|png)\.[0-9a-f]{12}\.tmp)")
+"""The names of the files the per-scan step writes (and of its atomic writes' temp files)."""
+
+
+def check_made(final: Path) -> None:
+    """Refuse to delete a scan's output folder holding what the builder does not write."""
+    if final.is_symlink() or (final.exists() and not final.is_dir()):
+        raise OutputExistsError(f"{final}: not a folder the build wrote (not replaced)")
+    for parent, dirs, files in os.walk(final):
+        here = Path(parent)
+        for name in [*dirs, *files]:
+            path = here / name
+            made = (name == "frames" and here == final and path.is_dir()) or (
+                name in files and MADE_NAME.fullmatch(name) and not path.is_symlink()
+            )
+            if not made:
+                raise OutputExistsError(
+                    f"{path}: not a file the build wrote, in {final}, which the build would "
+                    "replace: move it out of the build folder and run the build again"
+                )

@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+from cgisnet.io.files import refuse_symlinks
 from cgisnet.io.hashing import stable_hash
 from cgisnet.io.jsonio import json_bytes, read_json_or_none, write_if_changed
 from cgisnet.io.layout import BuildLayout
@@ -175,6 +176,7 @@ def run_build(
     mine = shard_of(selected, shard)
     _make_folder(out)
     with BuildLock(out, shard) as lock:
+        refuse_symlinks(out)  # nothing is written or deleted through a link out of --out
         check_config(out, cfg, overwrite)
         release = any((dirs[s] / "input_pcd_0mean").is_dir() for s in selected)
         if release:
