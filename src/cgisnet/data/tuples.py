@@ -21,9 +21,8 @@ Per anchor a (scan s, scene S):
   - `"official"`: the authors' code as it runs (its acceptance test compares the candidate with the
     anchor and keeps it only when the scene is the *same*): a uniformly random keyframe of a
     uniformly random scan of S — possibly a's own scan, even a positive.
-- **size quota** (optional, the official GPU-memory control): at most one negative per point-count
-  bin (official: ≥ 9000, 7000–8999, 5000–6999 points; smaller clouds are unlimited). Candidates are
-  drawn among the keyframes whose bin still has room.
+- **size quota** (optional, the official GPU-memory control): at most one negative per bin of
+  ≥ 9000, 7000–8999, 5000–6999 points (smaller: unlimited), drawn among bins with room.
 
 Randomness: the anchor order of epoch e comes from `default_rng([seed, e])`, the tuple of step i
 from `default_rng([seed, e, i])`, so a resumed run draws exactly the tuples it would have drawn.
@@ -162,16 +161,22 @@ class TupleSampler:
         return np.array([int(num_points[k]) for k in self.keys], np.int64)
 
     def _check_scenes(self, path: object) -> None:
-        """Stage 2 needs negatives from other scenes; `path` (the tuples file) names the split."""
+        """Stage 2 needs negatives from other scenes (the fewest an anchor draws from: all but its
+        scene's, and the other negative's under the intended rule); `path` names the split."""
         need = 3 if self.cfg.other_negative == "intended" else 2
         if len(self.scene_names) < need:
             raise InputError(
                 f"{path}: the split has {len(self.scene_names)} scene(s) "
                 f"({', '.join(self.scene_names) or 'none'}); cross-scene negatives"
                 + (" and the intended other negative" if need == 3 else "")
-                + f" need at least {need}"
+                + f" need {need}+"
                 + (" (other_negative='official' needs 2)" if need == 3 else "")
             )
+        pool = int(np.sort(np.bincount(self.scene_of))[::-1][need - 1 :].sum())
+        if pool < self.cfg.num_negatives:
+            raise InputError(f"{path}: the split's scenes ({', '.join(self.scene_names)}) leave "
+                             f"{pool} keyframe(s) to draw {self.cfg.num_negatives} negatives from: "
+                             "lower tuples.num_negatives or train on more scenes")  # fmt: skip
 
     def __len__(self) -> int:
         return len(self.anchors)
@@ -232,10 +237,9 @@ class TupleSampler:
         while len(chosen) < cfg.num_negatives:
             pick = self._random_keyframe(scan_pool, rng, room, exclude=chosen)
             if pick is None:  # every candidate is used or over quota: a shorter tuple is wrong
-                raise ValueError(
-                    f"anchor {self.keys[anchor]}: cannot draw {cfg.num_negatives} distinct "
-                    "negatives from the other scenes (too few keyframes or a too tight size quota)"
-                )
+                raise InputError(f"anchor {self.keys[anchor]}: cannot draw {cfg.num_negatives} "
+                                 "distinct negatives (too few keyframes in other scenes, or a "
+                                 "too tight size quota): lower tuples.num_negatives")  # fmt: skip
             chosen.append(self._take(pick, room))
         return PlaceTuple(anchor, positives, tuple(chosen), int(other))
 

@@ -87,7 +87,12 @@ def _check_digest(path: Path, state: dict[str, Any]) -> None:
         return
     if not isinstance(stored, str):
         raise FormatError(path, DIGEST_FIELD, "a sha256 hex string", type(stored).__name__)
-    if state_digest(state) != stored:
+    try:
+        digest = state_digest(state)
+    except ValueError as exc:  # containers nested past MAX_DEPTH
+        raise FormatError(path, "contents", f"containers nested at most {MAX_DEPTH} deep",
+                          str(exc)) from None  # fmt: skip
+    if digest != stored:
         raise FormatError(
             path,
             DIGEST_FIELD,
@@ -104,8 +109,14 @@ def state_digest(state: Any) -> str:
     return h.hexdigest()
 
 
-def _feed(h, value: Any) -> None:
+MAX_DEPTH = 64
+"""The deepest nesting of containers a checkpoint may hold (ours hold 4 or 5)."""
+
+
+def _feed(h, value: Any, depth: int = 0) -> None:
     """Add `value` to the hash `h`, each item tagged with its kind and length (unambiguous)."""
+    if depth > MAX_DEPTH:
+        raise ValueError(f"containers nested deeper than {MAX_DEPTH}")
     if isinstance(value, torch.Tensor):
         t = value.detach().cpu().contiguous()
         h.update(f"T{t.dtype}{list(t.shape)}:".encode())
@@ -113,12 +124,12 @@ def _feed(h, value: Any) -> None:
     elif isinstance(value, dict):
         h.update(f"D{len(value)}:".encode())
         for key in sorted(value, key=repr):
-            _feed(h, key)
-            _feed(h, value[key])
+            _feed(h, key, depth + 1)
+            _feed(h, value[key], depth + 1)
     elif isinstance(value, list | tuple):  # pickle keeps tuples, but a re-save may not
         h.update(f"L{len(value)}:".encode())
         for item in value:
-            _feed(h, item)
+            _feed(h, item, depth + 1)
     else:
         text = value.hex() if isinstance(value, float) else repr(value)  # hex: exact
         h.update(f"{type(value).__name__}{len(text)}:{text}".encode())
@@ -190,8 +201,11 @@ def load_weights(
     field: str,
     expected: str = "weights matching its config",
 ) -> None:
-    """`module.load_state_dict(state)`; weights that do not fit (shape, keys, type) are a
-    FormatError naming the file and the field."""
+    """`module.load_state_dict(state)`; weights that do not fit (shape, keys, type), or that
+    hold NaN or infinity, are a FormatError naming the file and the field."""
+    for name, value in state.items() if isinstance(state, dict) else ():
+        if torch.is_tensor(value) and value.is_floating_point() and not value.isfinite().all():
+            raise FormatError(path, f"{field}[{name!r}]", "finite weights", "NaN or infinity")
     try:
         module.load_state_dict(state)
     except (RuntimeError, TypeError, AttributeError, ValueError) as exc:  # shape or key mismatch

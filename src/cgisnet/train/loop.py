@@ -41,7 +41,7 @@ from cgisnet.io.layout import RunLayout
 from cgisnet.io.machine import machine_info
 from cgisnet.models.checkpoint import save_checkpoint
 from cgisnet.models.device import resolve_device
-from cgisnet.train.records import MetricsLog, plot_curves
+from cgisnet.train.records import MetricsLog, check_finite, plot_curves
 from cgisnet.train.resume import restore, resume_state
 from cgisnet.train.runtime import (
     Distributed,
@@ -195,6 +195,7 @@ def _run(task, config: dict, loop: LoopConfig, layout: RunLayout, device, resume
         if epoch > 0:
             t0 = time.perf_counter()
             record |= task.train_epoch(epoch)
+            check_finite(record, epoch, layout.root)
             task.scheduler.step()
             epoch_s.append(time.perf_counter() - t0)
             record["epoch_s"] = epoch_s[-1]
