@@ -1,8 +1,7 @@
 """Training tuples for stage 2 (docs/paper.md D.1, choice 4): anchor, positives, negatives, n*.
 
-Built from the builder's `tuples/<split>.json` (per-scan positives < 2 m and negatives > 4 m, as
-keyframe indices) and, for the optional size quota, the manifest's point counts. Keyframes are
-addressed by a global index into `TupleSampler.keys` (`<scan>/<frame>`, the build's keyframe ids).
+Built from the builder's `tuples/<split>.json` (per-scan positives < 2 m, negatives > 4 m) and,
+for the size quota, point counts; keyframes are indices into `TupleSampler.keys` (their ids).
 
 Per anchor a (scan s, scene S):
 - **positives**: `num_positives` distinct picks from a's positives; anchors with fewer are skipped
@@ -24,8 +23,8 @@ Per anchor a (scan s, scene S):
 - **size quota** (optional, the official GPU-memory control): at most one negative per bin of
   ≥ 9000, 7000–8999, 5000–6999 points (smaller: unlimited), drawn among bins with room.
 
-Randomness: the anchor order of epoch e comes from `default_rng([seed, e])`, the tuple of step i
-from `default_rng([seed, e, i])`, so a resumed run draws exactly the tuples it would have drawn.
+Randomness: epoch e's anchor order from `default_rng([seed, e])`, step i's tuple from
+`default_rng([seed, e, i])`: a resumed run draws exactly the tuples it would have drawn.
 """
 
 from __future__ import annotations
@@ -169,7 +168,7 @@ class TupleSampler:
                 f"{path}: the split has {len(self.scene_names)} scene(s) "
                 f"({', '.join(self.scene_names) or 'none'}); cross-scene negatives"
                 + (" and the intended other negative" if need == 3 else "")
-                + f" need {need}+"
+                + f" need at least {need}"
                 + (" (other_negative='official' needs 2)" if need == 3 else "")
             )
         pool = int(np.sort(np.bincount(self.scene_of))[::-1][need - 1 :].sum())
