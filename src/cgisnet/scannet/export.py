@@ -20,6 +20,8 @@ from PIL import Image
 from cgisnet.geometry import Intrinsics
 from cgisnet.io.atomic import atomic_open, atomic_write_bytes, atomic_write_text
 from cgisnet.io.errors import FormatError
+from cgisnet.io.files import read_regular_text
+from cgisnet.io.images import IMAGE_ERRORS
 from cgisnet.scannet._io import format_matrix
 from cgisnet.scannet.info import read_info
 
@@ -38,12 +40,17 @@ def write_matrix_txt(path: str | Path, matrix: np.ndarray) -> None:
     atomic_write_text(path, format_matrix(matrix))
 
 
+MATRIX_MAX_BYTES = 1 << 16
+"""A pose or intrinsics file is a few hundred bytes: a larger one is refused before it is read
+(a 200 MB pose file took 3.8 GB to parse)."""
+
+
 def read_matrix_txt(path: str | Path, shape: tuple[int, int] = (4, 4)) -> np.ndarray:
     """A whitespace-separated text matrix of the given shape, float64 (non-finite values kept)."""
     path = Path(path)
     expected = f"{shape[0]}x{shape[1]} numbers"
     try:
-        text = path.read_text(encoding="ascii")
+        text = read_regular_text(path, f"a text matrix of {expected}", MATRIX_MAX_BYTES)
         if not text.strip():  # said here: numpy would only warn and return an empty array
             raise FormatError(path, "matrix", expected, "an empty file")
         m = np.loadtxt(io.StringIO(text), dtype=np.float64, ndmin=2)
@@ -183,7 +190,7 @@ def read_color(scan_dir: str | Path, index: int) -> np.ndarray:
         with Image.open(path) as img:
             img.load()
             return np.asarray(img if img.mode == "RGB" else img.convert("RGB"))
-    except (OSError, ValueError, SyntaxError) as e:
+    except IMAGE_ERRORS as e:
         raise FormatError(path, "image", "a decodable JPEG", str(e)) from e
 
 
@@ -197,7 +204,7 @@ def colour_file_bytes(data: bytes, source: Path, where: str) -> tuple[bytes, str
             img.load()
             is_jpeg = img.format == "JPEG"
             rgb = np.asarray(img if img.mode == "RGB" else img.convert("RGB"))
-    except (OSError, ValueError, SyntaxError) as e:
+    except IMAGE_ERRORS as e:
         raise FormatError(source, where, "a decodable colour image", str(e)) from e
     return (data, ".jpg") if is_jpeg else png_file_bytes(rgb)
 
@@ -217,7 +224,7 @@ def read_depth_mm(scan_dir: str | Path, index: int) -> np.ndarray:
             img.load()
             mode = img.mode
             depth = np.asarray(img)
-    except (OSError, ValueError, SyntaxError) as e:
+    except IMAGE_ERRORS as e:
         raise FormatError(path, "image", "a decodable 16-bit PNG", str(e)) from e
     if mode not in _DEPTH_MODES or depth.ndim != 2:
         raise FormatError(path, "image mode", "16-bit greyscale (uint16 millimetres)", mode)
@@ -238,7 +245,7 @@ def image_size(path: Path) -> tuple[int, int]:
     try:
         with Image.open(path) as img:
             return img.size
-    except (OSError, ValueError, SyntaxError) as e:
+    except IMAGE_ERRORS as e:
         raise FormatError(path, "image", "a readable image", str(e)) from e
 
 

@@ -12,6 +12,7 @@ import numpy as np
 from PIL import Image
 
 from cgisnet.io.errors import FormatError
+from cgisnet.io.images import IMAGE_ERRORS
 from cgisnet.scannet.sens_format import (
     COLOR_COMPRESSION,
     COLOR_JPEG,
@@ -75,7 +76,7 @@ class SensFrame:
             with Image.open(io.BytesIO(self.color_bytes)) as img:
                 img.load()
                 rgb = np.asarray(img if img.mode == "RGB" else img.convert("RGB"))
-        except (OSError, ValueError, SyntaxError) as e:
+        except IMAGE_ERRORS as e:
             raise FormatError(*self._where("colour"), "a decodable JPEG/PNG image", str(e)) from e
         if header is not None and rgb.shape[:2] != (header.color_height, header.color_width):
             raise FormatError(
