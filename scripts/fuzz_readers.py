@@ -132,6 +132,31 @@ def load_place(folder: Path):
     return load_cgisnet(folder / "runs" / "place" / "best.pt")
 
 
+def load_descriptor_file(folder: Path):
+    """What `cgisnet evaluate --descriptors FILE` reads of the file."""
+    from cgisnet.retrieval.descriptor_file import load_descriptors
+
+    return load_descriptors(folder / "descriptors.npz")
+
+
+def resolve_overrides(folder: Path):
+    """What `cgisnet train-place --preset demo --config config.json --set LINE …` resolves, each
+    line of `overrides.txt` one `--set` (decoded as the shell hands argv over). A ConfigError
+    names the key, not a file: the harness puts the vehicle file's name in front of it."""
+    import os
+
+    from cgisnet.io.config import resolve_config
+    from cgisnet.io.errors import ConfigError
+    from cgisnet.methods.cgisnet.presets import PRESETS, PlaceConfig
+
+    path = folder / "overrides.txt"
+    sets = [os.fsdecode(line) for line in path.read_bytes().splitlines() if line.strip()]
+    try:
+        return resolve_config(PlaceConfig, PRESETS["demo"], folder / "config.json", sets)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
 MAX_QUERY_DIM = 65536
 """A query of a database wider than this is not made (it would measure the harness's memory)."""
 
@@ -185,6 +210,24 @@ def check_build(out: dict) -> str | None:
 def check_database(out: dict) -> str | None:
     if len(out["metadata"]) != out["count"]:
         return f"{out['count']} entries but {len(out['metadata'])} metadata records"
+    return None
+
+
+def check_descriptors(out) -> str | None:
+    x = out.descriptors
+    if x.ndim != 2 or len(x) != len(out.keys) or not np.isfinite(x).all():
+        return f"descriptors {x.dtype} {x.shape} for {len(out.keys)} keys, or not finite"
+    return None
+
+
+def check_config(cfg) -> str | None:
+    """A resolved config: every number finite, no bool where an integer is asked for."""
+    from cgisnet.io.config import check_values
+
+    try:
+        check_values(cfg)
+    except ValueError as exc:
+        return f"accepted: {exc}"
     return None
 
 
@@ -297,6 +340,54 @@ def _edit_weights(state: dict, key: str, rng: random.Random, torch) -> str:
     return f"{key}[{name!r}]: {op}"
 
 
+def checkpoint_container_edit(data: bytes, rng: random.Random, target: Target) -> Mutation:
+    """A checkpoint whose plain data holds hostile containers: nesting 60 to 5,000 deep, a long
+    list, a tuple, non-string keys, a container where a config value is; re-saved with a right
+    digest where the digest can be computed (a deeper one is saved with a stale digest, which
+    the reader's depth check meets first)."""
+    import sys
+
+    import torch
+
+    from cgisnet.models.checkpoint import save_checkpoint
+
+    try:
+        state = torch.load(io.BytesIO(data), weights_only=True)
+    except Exception:
+        return bit_flips(data, rng, target)
+    state = {k: v for k, v in state.items() if k not in ("format", "digest")}
+    depth = rng.choice((60, 64, 65, 100, 900, 5000))
+    nested: object = rng.choice((1, "x", None))
+    for _ in range(depth):
+        nested = [nested] if rng.random() < 0.5 else {"k": nested}
+    value = rng.choice((nested, nested, list(range(rng.choice((10, 10**5)))), (1, 2, 3),
+                        {1: "a", (2, 3): "b"}, {"a": {"b": {"c": []}}}))  # fmt: skip
+    configs = [k for k, v in state.items() if isinstance(v, dict) and k.endswith("config") and v]
+    if configs and rng.random() < 0.5:
+        key = rng.choice(configs)
+        name = rng.choice(sorted(state[key]))
+        state[key] = {**state[key], name: value}
+        where = f"{key}.{name}"
+    else:
+        where = rng.choice([*sorted(state), "fuzz_extra"])
+        state[where] = value
+    desc = f"{where} = a container ({type(value).__name__}, depth up to {depth})"
+    limit = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(limit, 30000))
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                path = save_checkpoint(Path(tmp) / "edited.pt", state)
+            except ValueError:  # deeper than the digest goes: a stale digest
+                path = Path(tmp) / "edited.pt"
+                torch.save({**state, "format": 1, "digest": "0" * 64}, path)
+            return path.read_bytes(), f"re-saved with {desc}"
+    except RecursionError:
+        return bit_flips(data, rng, target)
+    finally:
+        sys.setrecursionlimit(limit)
+
+
 # --------------------------------------------------------------------------- registry
 
 
@@ -385,5 +476,18 @@ READERS: dict[str, Reader] = {
                "retrieval/database_files.py", seeds.place_database, "db/metadata.jsonl",
                load_database, _spec("jsonl"), check=check_database,
                fixup=resign("metadata.jsonl")),
+        Reader("descriptors", "descriptors .npz of `cgisnet extract` (evaluate --descriptors)",
+               "retrieval/descriptor_file.py", seeds.descriptors_file, "descriptors.npz",
+               load_descriptor_file, _spec("binary"), check=check_descriptors),
+        Reader("config_overrides", "`--set` assignments (one per line) over a stage-2 config",
+               "io/config.py + the configs' __post_init__", seeds.config_overrides,
+               "overrides.txt", resolve_overrides, _spec("text"), check=check_config),
+        Reader("config_file", "`--config` JSON of a stage-2 config", "io/config.py",
+               seeds.config_overrides, "config.json", resolve_overrides, _spec("json"),
+               check=check_config),
+        Reader("checkpoint_containers", "stage-1 checkpoint with hostile plain containers",
+               "models/checkpoint.py", seeds.stage1_checkpoint, "runs/stage1/best.pt",
+               load_stage1, _spec("binary", extra=[("checkpoint_container_edit",
+                                                    checkpoint_container_edit)] * 4)),
     ]
 }  # fmt: skip

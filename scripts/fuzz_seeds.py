@@ -250,3 +250,37 @@ def place_database(folder: Path) -> None:
     meta = [{"id": f"{SCAN}/{30 * i}", "scan": SCAN, "centroid_world": [0.1 * i, 0.0, 1.0]}
             for i in range(12)]  # fmt: skip
     PlaceDatabase.build(xb, meta).save(folder / "db")
+
+
+# --------------------------------------------------------------------------- issue #24's readers
+
+
+def descriptors_file(folder: Path) -> None:
+    """`descriptors.npz`: 6 unit descriptors of 8 dimensions, as `cgisnet extract` saves them."""
+    from cgisnet.retrieval.descriptor_file import save_descriptors
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(6, 8)).astype(np.float32)
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    save_descriptors(folder / "descriptors.npz", [f"{SCAN}/{30 * i}" for i in range(6)], x,
+                     method="fuzz", config={"method_spec": "random"}, split="test",
+                     seconds_per_cloud=0.001)  # fmt: skip
+
+
+CONFIG_OVERRIDES = (
+    "optimiser.lr=1e-4", "optimiser.lr_decay=0.9", "loop.epochs=3", "loop.seed=7",
+    "loop.num_threads=1", "tuples.num_negatives=6", "tuples.other_negative=intended",
+    "input.max_points=9000", "head.num_clusters=64", "cache.chunk_keyframes=64",
+    "encoder.train=false", "max_tuples_per_epoch=100",
+)  # fmt: skip
+"""`--set` lines of a stage-2 config (each one the user could type)."""
+
+
+def config_overrides(folder: Path) -> None:
+    """`overrides.txt`: one `--set` assignment per line, and `config.json`: a stage-2 config."""
+    from cgisnet.io.config import config_to_dict
+    from cgisnet.io.jsonio import write_json
+    from cgisnet.methods.cgisnet.presets import PRESETS
+
+    (folder / "overrides.txt").write_text("\n".join(CONFIG_OVERRIDES) + "\n")
+    write_json(folder / "config.json", config_to_dict(PRESETS["demo"]))
