@@ -31,7 +31,7 @@ def tiny_presets(monkeypatch):
 @pytest.mark.slow
 def test_pipeline_on_given_scans_writes_results_doc_and_is_idempotent(tmp_path, tiny_presets):
     from cgisnet.synth import generate_world
-    from cgisnet.synth.config import tiny_config
+    from cgisnet.synth.presets import tiny_config
 
     world = tmp_path / "scans"
     generate_world(tiny_config(scenes=5), world)  # 3 train scenes: negatives from 2 others

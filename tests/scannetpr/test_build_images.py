@@ -88,7 +88,7 @@ def test_moved_build_and_dataset_folders_still_resolve_the_images(tiny_world, tm
 def sens_scan(tmp_path_factory) -> Path:
     """One scan of a small synthetic world stored as `.sens` only (JPEG colour, no export)."""
     from cgisnet.synth import generate_world
-    from cgisnet.synth.config import tiny_config
+    from cgisnet.synth.presets import tiny_config
 
     root = tmp_path_factory.mktemp("sens_world")
     cfg = tiny_config(format="sens", scenes=1, scans_per_scene=1, frames_per_scan=60)

@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 
 from cgisnet.scannet import BENCHMARK_NYU40_IDS, ScanNetRoot, SensReader
 from cgisnet.synth import generate_world
-from cgisnet.synth.config import tiny_config
+from cgisnet.synth.presets import tiny_config
 
 # ---- the independent reader ---------------------------------------------------------------
 

@@ -12,7 +12,9 @@ from cgisnet.cli import main as cli_main
 from cgisnet.scannet import ScanNetRoot, read_split
 from cgisnet.synth import generate_world
 from cgisnet.synth.capture import IN_PROGRESS, MARKER, ScanJob, generate_scan
-from cgisnet.synth.config import SynthConfig, tiny_config
+from cgisnet.synth.config import SynthConfig
+from cgisnet.synth.presets import tiny_config
+from cgisnet.synth.rooms import ROOM_TYPES
 from cgisnet.synth.world import assign_splits, plan_world
 
 ANNOTATION_SUFFIXES = (
@@ -81,9 +83,10 @@ def test_every_split_non_empty_from_three_scenes():
 
 
 def test_room_types_recur():
-    plans = plan_world(SynthConfig(scenes=14))
+    n = len(ROOM_TYPES)
+    plans = plan_world(SynthConfig(scenes=2 * n))
     types = [p.room_type for p in plans]
-    assert all(types.count(t) == 2 for t in set(types)) and len(set(types)) == 7
+    assert all(types.count(t) == 2 for t in set(types)) and len(set(types)) == n
 
 
 @pytest.mark.slow
@@ -118,7 +121,7 @@ def test_cli_generates_a_world(tmp_path):
     out = tmp_path / "w"
     sets = ["scenes=1", "scans_per_scene=1", "seed=3", "depth_width=40", "depth_height=30",
             "color_width=48", "color_height=36", "frames_per_scan=40", "export_frame_skip=20",
-            "mesh_spacing_m=0.1", "format=both"]  # fmt: skip
+            "mesh_spacing_m=0.1", "format=both", "scan_length_spread=0"]  # fmt: skip
     rc = cli_main(["synth", "--out", str(out), *(w for s in sets for w in ("--set", s))])
     assert rc == 0
     scan = ScanNetRoot(out).scan("scene0000_00")

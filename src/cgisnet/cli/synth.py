@@ -13,7 +13,8 @@ import argparse
 from pathlib import Path
 
 from cgisnet.cli.options import add_config_arguments, config_from_args
-from cgisnet.synth.config import PRESETS, SynthConfig
+from cgisnet.synth.config import SynthConfig
+from cgisnet.synth.presets import PRESETS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

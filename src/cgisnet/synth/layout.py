@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
 
 import numpy as np
 
@@ -19,51 +19,40 @@ from cgisnet.synth.placement import (
     support_height,
     wall_frame,
 )
-from cgisnet.synth.primitives import compile_parts
+from cgisnet.synth.room_layout import RoomLayout
 from cgisnet.synth.rooms import ROOM_TYPES, Item, RoomType
-from cgisnet.synth.texture import KIND_TILES, Material
+from cgisnet.synth.texture import KIND_TILES
 
-SHELL_CATEGORIES = ("wall", "wall", "wall", "wall", "floor", "ceiling")
 _TRIES = 40
 
 
-@dataclass
-class RoomLayout:
-    """A furnished room, room frame: x in [0, Lx], y in [0, Ly], z in [0, H]."""
-
-    room_type: str
-    """Name in `rooms.ROOM_TYPES`."""
-    size_m: np.ndarray
-    """(3,) Lx, Ly, H."""
-    shell: list[Material]
-    """Materials of the 6 shell parts."""
-    objects: list[PlacedObject]
-    """Everything else, object ids 6, 7, …"""
-
-    def part_table(self) -> dict[str, np.ndarray]:
-        items = [(o.object_id, o.position, o.yaw, o.parts) for o in self.objects]
-        return compile_parts(self.size_m, self.shell, items)
-
-    def categories(self) -> list[str | None]:
-        """Raw category by object id (shell first; None for ids of objects a rescan removed)."""
-        out: list[str | None] = [*SHELL_CATEGORIES]
-        out += [None] * (max((o.object_id + 1 for o in self.objects), default=6) - len(out))
-        for o in self.objects:
-            out[o.object_id] = o.raw_category
-        return out
-
-    def lamp_positions(self) -> np.ndarray:
-        pos = [o.position - (0, 0, 0.2) for o in self.objects if o.builder == "ceiling_light"]
-        return np.array(pos).reshape(-1, 3)
-
-    def window_walls(self) -> list[int]:
-        return [o.wall for o in self.objects if o.builder == "window"]
+def scale_groups(groups: Groups, factor: np.ndarray) -> Groups:
+    """The groups with every part's centre and half size scaled by `factor` (3,), object frame
+    (origin on the floor: a scaled object still stands on it)."""
+    return [
+        (
+            raw,
+            [dataclasses.replace(q, center=q.center * factor, half=q.half * factor) for q in parts],
+        )
+        for raw, parts in groups
+    ]
 
 
 class _Builder:
-    def __init__(self, room: RoomType, rng: np.random.Generator, size: np.ndarray, style_seed: int):
+    def __init__(
+        self,
+        room: RoomType,
+        rng: np.random.Generator,
+        size: np.ndarray,
+        style_seed: int,
+        colour_jitter: float = 0.0,
+        size_jitter: float = 0.0,
+        variation_seed: int = 0,
+    ):
         self.room, self.rng, self.size = room, rng, size
-        self.style = Style(rng, room.prefer, style_seed)
+        self.style = Style(rng, room.prefer, style_seed, colour_jitter, variation_seed)
+        self.size_jitter = size_jitter
+        self.vary = np.random.default_rng([variation_seed, 0x512E])
         self.placer = Placer(size)
         self.objects: list[PlacedObject] = []
         self.on_rects: dict[int, list[np.ndarray]] = {}
@@ -100,6 +89,10 @@ class _Builder:
         for _ in range(_TRIES):
             build = WALL_BUILDERS.get(item.builder) or BUILDERS[item.builder]
             groups = build(self.rng, self.style)
+            if self.size_jitter > 0 and item.builder not in WALL_BUILDERS:
+                j = self.size_jitter
+                factor = self.vary.uniform([1 - j, 1 - j, 1 - j / 2], [1 + j, 1 + j, 1 + j / 2])
+                groups = scale_groups(groups, factor)
             ext = group_extents(groups)
             pose = getattr(self, "_" + rule)(item.builder, ext, anchor)
             if pose is not None:
@@ -236,18 +229,32 @@ class _Builder:
 
 
 def generate_layout(
-    room_type: str, rng: np.random.Generator, style_seed: int | None = None
+    room_type: str,
+    rng: np.random.Generator,
+    style_seed: int | None = None,
+    colour_jitter: float = 0.0,
+    size_jitter: float = 0.0,
+    variation_seed: int = 0,
+    room_size_spread: float = 0.0,
 ) -> RoomLayout:
     """A furnished room of type `room_type`, deterministic given `rng`'s state, coloured by the
-    scheme `style_seed` (None: a scheme of its own, drawn from `rng`)."""
+    scheme `style_seed` (None: a scheme of its own, drawn from `rng`). With `colour_jitter` the
+    room's colours differ a little from the scheme's, with `size_jitter` its furniture from the
+    models' size ranges (`SynthConfig.room_colour_jitter`, `furniture_size_jitter`), both drawn
+    from `variation_seed` (not from `rng`: with both 0 the room is what it was without them).
+    `room_size_spread` scales both floor dimensions by one log-normal factor of that σ (clipped
+    to [0.7, 1.6]; `SynthConfig.room_size_spread`), from the same seed."""
     if style_seed is None:
         style_seed = int(rng.integers(1 << 31))
     room = ROOM_TYPES[room_type]
     dims = np.array([rng.uniform(*room.size_m[0]), rng.uniform(*room.size_m[1])])
     if rng.random() < 0.5:
         dims = dims[::-1]
+    if room_size_spread > 0:
+        grow = np.random.default_rng([variation_seed, 0x5123]).normal() * room_size_spread
+        dims = dims * float(np.clip(np.exp(grow), 0.7, 1.6))
     size = np.round(np.array([dims[0], dims[1], rng.uniform(*room.height_m)]), 3)
-    b = _Builder(room, rng, size, style_seed)
+    b = _Builder(room, rng, size, style_seed, colour_jitter, size_jitter, variation_seed)
     wall_kind = KIND_TILES if room.wall_family == "tile_wall" else 0
     paint = b.style.material(room.wall_family, wall_kind, "walls", freq_per_m=5.0, amp=0.03)
     walls = [paint] * 4
