@@ -99,3 +99,89 @@ def test_a_manifest_path_out_of_the_build_is_never_read(tiny_build, tmp_path, ca
                              "--no-progress"])  # fmt: skip
     assert "manifest.json: path: expected a path inside" in line
     assert not (tmp_path / "d.npz").exists()
+
+
+def test_a_second_synth_into_the_same_folder_is_refused_while_the_first_runs(tmp_path):
+    from cgisnet.io.folder_lock import FolderLock
+    from cgisnet.synth import generate_world
+    from cgisnet.synth.presets import tiny_config
+    from cgisnet.synth.world import LOCK_NAME
+
+    with FolderLock(tmp_path / LOCK_NAME, "`cgisnet synth`"):  # the first run, still writing
+        with pytest.raises(OutputExistsError, match="being written by another `cgisnet synth`"):
+            generate_world(tiny_config(), tmp_path)
+    assert not any(tmp_path.glob("scans/*"))
+
+
+@pytest.mark.parametrize("what", ["ctrl_c", "disk_full", "worker_killed"])
+def test_what_the_machine_does_to_a_run_is_one_line(tmp_path, capsys, monkeypatch, what):
+    import errno
+    from concurrent.futures.process import BrokenProcessPool
+
+    import cgisnet.cli.build as build_cli
+
+    def stopped(args):
+        if what == "ctrl_c":
+            raise KeyboardInterrupt
+        if what == "worker_killed":
+            raise BrokenProcessPool("A process in the process pool was terminated abruptly")
+        from cgisnet.io.atomic import atomic_write_bytes
+
+        def full(*a, **k):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        monkeypatch.setattr("os.fdopen", full)
+        atomic_write_bytes(tmp_path / "out" / "x.json", b"{}")
+
+    monkeypatch.setattr(build_cli, "run", stopped)
+    rc = main(["build", "--scans", str(tmp_path), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert rc == (130 if what == "ctrl_c" else 1)
+    if what == "disk_full":
+        assert "x.json: no space left" in lines[0] and "MiB free" in lines[0]
+    if what == "worker_killed":
+        assert "worker process died" in lines[0]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["train-place", "--set", "optimiser.lr=Infinity"],
+        ["train-place", "--set", "loop.seed=-1"],
+        ["train-place", "--set", "loop.seed=true"],
+        ["train-place", "--set", "loop.epochs=" + "9" * 5000],
+        ["train-place", "--set", "loop.epochs=" + "[" * 3000 + "]" * 3000],
+        ["train-segmentation", "--set", "loop.num_threads=100000"],
+        ["train-segmentation", "--set", "network.num_kernel_points=1"],
+        ["train-segmentation", "--set", "network.first_subsampling_dl_m=1e-30"],
+        ["train-segmentation", "--set", "batches.batch_num=1e308"],
+        ["evaluate", "--set", "protocol.factory=garbage"],
+        ["evaluate", "--set", "protocol.metric=cosine"],
+        ["build", "--set", "grid_m=1e-30"],
+        ["build", "--set", "sphere_radius_m=Infinity"],
+        ["build", "--set", "keyframe_camera_m=-1"],
+        ["build", "--set", "min_points=4611686018427387904"],
+        ["build", "--set", "depth_tolerance_m=-0.1"],
+        ["synth", "--set", "seed=-1"],
+    ],
+    ids=lambda argv: argv[-1][:40],
+)
+def test_config_values_are_refused_where_declared_in_one_line(tmp_path, capsys, argv):
+    command, rest = argv[0], argv[1:]
+    inputs = {"build": ["--scans", str(tmp_path)], "synth": [],
+              "evaluate": ["--dataset", str(tmp_path), "--method", "random"]}  # fmt: skip
+    extra = inputs.get(command, ["--dataset", str(tmp_path), "--stage1", str(tmp_path / "s.pt")])
+    if command == "train-segmentation":
+        extra = ["--dataset", str(tmp_path)]
+    full = [command, *extra, "--out", str(tmp_path / "out"), *rest, "--show-config"]
+    try:
+        rc = main(full)
+    except SystemExit as exc:
+        rc = exc.code
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert rc == 1 and len(lines) == 1 and "Traceback" not in err, (rc, err)
+    field = rest[-1].partition("=")[0].split(".")[-1]
+    assert field in lines[0], lines[0]

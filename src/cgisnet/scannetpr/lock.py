@@ -15,83 +15,20 @@ behind, unlocked: the next build takes them over).
 
 from __future__ import annotations
 
-import fcntl
 import os
 import re
-from dataclasses import dataclass
 from pathlib import Path
 
 from cgisnet.io.errors import OutputExistsError
+from cgisnet.io.folder_lock import Held as _Held
+from cgisnet.io.folder_lock import pid_in as _pid_in
+from cgisnet.io.folder_lock import release as _release
+from cgisnet.io.folder_lock import take as _take
 from cgisnet.io.layout import BuildLayout
 
 
 class BuildLockedError(OutputExistsError):
     """Another build (or a worker it left running) holds the output folder."""
-
-
-@dataclass
-class _Held:
-    path: Path
-    fd: int
-    exclusive: bool
-
-
-def _take(path: Path, exclusive: bool) -> _Held | None:
-    """Lock `path` (created if need be) without waiting; None when someone else holds it."""
-    while True:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, (fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH) | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            return None
-        if _same_file(path, fd):
-            break
-        os.close(fd)  # the last holder removed the file between our open and flock: again
-    if exclusive:
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
-    return _Held(path, fd, exclusive)
-
-
-def _same_file(path: Path, fd: int) -> bool:
-    try:
-        return os.stat(path).st_ino == os.fstat(fd).st_ino
-    except FileNotFoundError:
-        return False
-
-
-def _release(held: _Held) -> None:
-    """Unlock; the last holder removes the file (while holding it exclusively, so no one locks a
-    file that is being removed)."""
-    if not held.exclusive:
-        try:
-            fcntl.flock(held.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            held.exclusive = True
-        except BlockingIOError:  # other shards still hold it: the last one removes it
-            pass
-    try:
-        if held.exclusive:
-            held.path.unlink(missing_ok=True)
-    finally:
-        os.close(held.fd)
-
-
-def _pid_in(path: Path) -> str:
-    """Who a lock file names, and whether that process still runs."""
-    try:
-        text = path.read_text().strip()
-    except OSError:
-        text = ""
-    if not text.isdigit():
-        return "pid unknown"
-    try:
-        os.kill(int(text), 0)
-    except ProcessLookupError:
-        return f"pid {text}, which has exited: a worker process it started still holds the lock"
-    except PermissionError:
-        pass
-    return f"pid {text}"
 
 
 _SHARD_FILE = re.compile(r"\.build\.shard-(\d+)-of-(\d+)\.lock")

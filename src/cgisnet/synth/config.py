@@ -7,6 +7,8 @@ import math
 from dataclasses import dataclass
 
 from cgisnet.geometry import Intrinsics
+from cgisnet.io.bounds import MAX_THREADS, check_between, check_grid, check_seed
+from cgisnet.io.config import check_values
 from cgisnet.synth.rooms import ROOM_TYPES
 
 FORMATS = ("export", "sens", "both")
@@ -231,6 +233,30 @@ class SynthConfig:
         for name in ("color_width", "color_height", "depth_width", "depth_height"):
             if getattr(self, name) < 8:
                 raise ValueError(f"{name} must be at least 8 pixels")
+        self._check_ranges()
+
+    def _check_ranges(self) -> None:
+        """Finite values (no bool for a count) in the ranges a world can be made with."""
+        check_values(self)
+        check_seed("seed", self.seed)
+        check_between("workers", self.workers, 1, MAX_THREADS)
+        for name in ("color_width", "color_height", "depth_width", "depth_height"):
+            check_between(name, getattr(self, name), 8, 8192)
+        for name in ("color_fx_px", "color_fy_px", "depth_fx_px", "depth_fy_px"):
+            if getattr(self, name) is not None:
+                check_between(name, getattr(self, name), 1e-3, 1e6)
+        for name in ("frames_per_scan", "export_frame_skip", "styles_per_room_type",
+                     "rooms_per_style"):  # fmt: skip
+            check_between(name, getattr(self, name), 1, 10**6)
+        for name in ("mesh_spacing_m", "low_mesh_spacing_m", "segment_size_m"):
+            check_grid(name, getattr(self, name))
+        if not 0 < self.depth_min_m < self.depth_max_m <= 100:
+            raise ValueError("need 0 < depth_min_m < depth_max_m <= 100")
+        check_between("color_noise_std", self.color_noise_std, 0, 255)
+        check_between("jpeg_quality", self.jpeg_quality, 1, 100)
+        check_between("invalid_pose_fraction", self.invalid_pose_fraction, 0, 1)
+        check_between("rescan_move_m", self.rescan_move_m, 0, 100)
+        check_between("walk_speed_m_s", self.walk_speed_m_s, 1e-3, 10)
 
     @property
     def color_intrinsics(self) -> Intrinsics:

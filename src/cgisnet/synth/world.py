@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from cgisnet.io.files import refuse_symlinks
+from cgisnet.io.folder_lock import FolderLock
 from cgisnet.io.jsonio import write_if_changed
 from cgisnet.io.workers import worker_pool
 from cgisnet.scannet import SPLITS, LabelRow, split_file_name, write_label_map, write_split
@@ -189,6 +191,16 @@ def generate_world(cfg: SynthConfig, out_dir: str | Path, overwrite: bool = Fals
     """
     root = Path(out_dir)
     root.mkdir(parents=True, exist_ok=True)
+    with FolderLock(root / LOCK_NAME, "`cgisnet synth`"):  # two runs never interleave scans
+        refuse_symlinks(root)
+        return _generate(cfg, root, overwrite)
+
+
+LOCK_NAME = ".synth.lock"
+"""Held (flock) by the one `cgisnet synth` writing a folder; removed when it ends."""
+
+
+def _generate(cfg: SynthConfig, root: Path, overwrite: bool) -> dict:
     start = time.perf_counter()
     plans = plan_world(cfg)
     tasks = [(cfg, job, str(root), overwrite) for plan in plans for job in plan.jobs]
