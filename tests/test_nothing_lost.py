@@ -65,7 +65,7 @@ def test_overwrite_deletes_only_what_the_build_made(tiny_world, tmp_path):
     run_build(tiny_world, out, BuildConfig(), progress=False)
     mine = out / "clouds" / SCAN / "my_notes.txt"
     mine.write_text("keep me")
-    with pytest.raises(OutputExistsError, match="my_notes.txt: not a file the build wrote"):
+    with pytest.raises(OutputExistsError, match=r"my_notes\.txt: not a file the build wrote"):
         run_build(tiny_world, out, BuildConfig(), overwrite=True, progress=False)
     assert mine.read_text() == "keep me"
 
