@@ -150,7 +150,8 @@ def resolve_overrides(folder: Path):
     from cgisnet.methods.cgisnet.presets import PRESETS, PlaceConfig
 
     path = folder / "overrides.txt"
-    sets = [os.fsdecode(line) for line in path.read_bytes().splitlines() if line.strip()]
+    data = path.read_bytes() if path.is_file() else b""  # no file: no --set (the harness's)
+    sets = [os.fsdecode(line) for line in data.splitlines() if line.strip()]
     try:
         return resolve_config(PlaceConfig, PRESETS["demo"], folder / "config.json", sets)
     except ConfigError as exc:
