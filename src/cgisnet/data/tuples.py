@@ -1,8 +1,7 @@
 """Training tuples for stage 2 (docs/paper.md D.1, choice 4): anchor, positives, negatives, n*.
 
-Built from the builder's `tuples/<split>.json` (per-scan positives < 2 m and negatives > 4 m, as
-keyframe indices) and, for the optional size quota, the manifest's point counts. Keyframes are
-addressed by a global index into `TupleSampler.keys` (`<scan>/<frame>`, the build's keyframe ids).
+Built from the builder's `tuples/<split>.json` (per-scan positives < 2 m, negatives > 4 m) and,
+for the size quota, point counts; keyframes are indices into `TupleSampler.keys` (their ids).
 
 Per anchor a (scan s, scene S):
 - **positives**: `num_positives` distinct picks from a's positives; anchors with fewer are skipped
@@ -21,12 +20,11 @@ Per anchor a (scan s, scene S):
   - `"official"`: the authors' code as it runs (its acceptance test compares the candidate with the
     anchor and keeps it only when the scene is the *same*): a uniformly random keyframe of a
     uniformly random scan of S — possibly a's own scan, even a positive.
-- **size quota** (optional, the official GPU-memory control): at most one negative per point-count
-  bin (official: ≥ 9000, 7000–8999, 5000–6999 points; smaller clouds are unlimited). Candidates are
-  drawn among the keyframes whose bin still has room.
+- **size quota** (optional, the official GPU-memory control): at most one negative per bin of
+  ≥ 9000, 7000–8999, 5000–6999 points (smaller: unlimited), drawn among bins with room.
 
-Randomness: the anchor order of epoch e comes from `default_rng([seed, e])`, the tuple of step i
-from `default_rng([seed, e, i])`, so a resumed run draws exactly the tuples it would have drawn.
+Randomness: epoch e's anchor order from `default_rng([seed, e])`, step i's tuple from
+`default_rng([seed, e, i])`: a resumed run draws exactly the tuples it would have drawn.
 """
 
 from __future__ import annotations
@@ -162,7 +160,8 @@ class TupleSampler:
         return np.array([int(num_points[k]) for k in self.keys], np.int64)
 
     def _check_scenes(self, path: object) -> None:
-        """Stage 2 needs negatives from other scenes; `path` (the tuples file) names the split."""
+        """Stage 2 needs negatives from other scenes (the fewest an anchor draws from: all but its
+        scene's, and the other negative's under the intended rule); `path` names the split."""
         need = 3 if self.cfg.other_negative == "intended" else 2
         if len(self.scene_names) < need:
             raise InputError(
@@ -172,6 +171,11 @@ class TupleSampler:
                 + f" need at least {need}"
                 + (" (other_negative='official' needs 2)" if need == 3 else "")
             )
+        pool = int(np.sort(np.bincount(self.scene_of))[::-1][need - 1 :].sum())
+        if pool < self.cfg.num_negatives:
+            raise InputError(f"{path}: the split's scenes ({', '.join(self.scene_names)}) leave "
+                             f"{pool} keyframe(s) to draw {self.cfg.num_negatives} negatives from: "
+                             "lower tuples.num_negatives or train on more scenes")  # fmt: skip
 
     def __len__(self) -> int:
         return len(self.anchors)
@@ -232,10 +236,9 @@ class TupleSampler:
         while len(chosen) < cfg.num_negatives:
             pick = self._random_keyframe(scan_pool, rng, room, exclude=chosen)
             if pick is None:  # every candidate is used or over quota: a shorter tuple is wrong
-                raise ValueError(
-                    f"anchor {self.keys[anchor]}: cannot draw {cfg.num_negatives} distinct "
-                    "negatives from the other scenes (too few keyframes or a too tight size quota)"
-                )
+                raise InputError(f"anchor {self.keys[anchor]}: cannot draw {cfg.num_negatives} "
+                                 "distinct negatives (too few keyframes in other scenes, or a "
+                                 "too tight size quota): lower tuples.num_negatives")  # fmt: skip
             chosen.append(self._take(pick, room))
         return PlaceTuple(anchor, positives, tuple(chosen), int(other))
 

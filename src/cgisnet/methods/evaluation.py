@@ -14,13 +14,13 @@ from cgisnet.io.config import config_to_dict
 from cgisnet.io.errors import CgisnetError
 from cgisnet.io.hashing import file_sha256
 from cgisnet.methods.registry import is_checkpoint_spec, load_describer
+from cgisnet.retrieval.descriptor_file import aligned_to, load_descriptors
 from cgisnet.retrieval.evaluate import (
     EvaluateConfig,
     EvaluationSplit,
     ProtocolConfig,
     evaluate_split,
 )
-from cgisnet.retrieval.extract import aligned_to, load_descriptors
 from cgisnet.retrieval.results import read_results
 
 

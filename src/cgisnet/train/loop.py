@@ -34,13 +34,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from cgisnet.io.bounds import MAX_COUNT, MAX_THREADS, check_between, check_seed
 from cgisnet.io.config import config_to_dict
 from cgisnet.io.jsonio import write_json
 from cgisnet.io.layout import RunLayout
 from cgisnet.io.machine import machine_info
 from cgisnet.models.checkpoint import save_checkpoint
 from cgisnet.models.device import resolve_device
-from cgisnet.train.records import MetricsLog, plot_curves
+from cgisnet.train.records import MetricsLog, check_finite, plot_curves
 from cgisnet.train.resume import restore, resume_state
 from cgisnet.train.runtime import (
     Distributed,
@@ -79,6 +80,11 @@ class LoopConfig:
             raise ValueError("need epochs >= 0, val_every >= 1 and checkpoint_every >= 0")
         if self.num_workers < 0 or (self.num_threads is not None and self.num_threads < 1):
             raise ValueError("need num_workers >= 0 and num_threads >= 1 (or None)")
+        if self.num_threads is not None:
+            check_between("num_threads", self.num_threads, 1, MAX_THREADS)
+        check_between("num_workers", self.num_workers, 0, MAX_THREADS)
+        check_between("epochs", self.epochs, 0, MAX_COUNT)
+        check_seed("seed", self.seed)
 
 
 RESUMABLE = (
@@ -189,6 +195,7 @@ def _run(task, config: dict, loop: LoopConfig, layout: RunLayout, device, resume
         if epoch > 0:
             t0 = time.perf_counter()
             record |= task.train_epoch(epoch)
+            check_finite(record, epoch, layout.root)
             task.scheduler.step()
             epoch_s.append(time.perf_counter() - t0)
             record["epoch_s"] = epoch_s[-1]
