@@ -34,7 +34,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from cgisnet.data.tuples import TupleConfig
+from cgisnet.data.tuple_config import TupleConfig
 from cgisnet.io.cloud import Cloud
 from cgisnet.io.machine import machine_info
 from cgisnet.methods.histogram import HistogramDescriptor

@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import pytest
 
-from cgisnet.data.tuples import TupleConfig
+from cgisnet.data.tuple_config import TupleConfig
 from cgisnet.io.manifest import Manifest
 from cgisnet.methods.cgisnet.presets import PRESETS as PLACE
 from cgisnet.methods.cgisnet.stage1_presets import PRESETS as SEGMENTATION
@@ -60,6 +60,7 @@ def test_study_runs_every_size_on_fixed_val_and_test_rooms_and_resumes(tmp_path,
     cfg = StudyConfig(
         world=tiny_config(scenes=8), train_rooms=(3, 4), run=run,
         ablations=("tiny_no_geometry",), results_md=tmp_path / "docs" / "results.md",
+        transfer_world=tiny_config(scenes=3, seed=5),
     )  # fmt: skip
     out = tmp_path / "study"
     record = run_study(cfg, out)
@@ -75,8 +76,9 @@ def test_study_runs_every_size_on_fixed_val_and_test_rooms_and_resumes(tmp_path,
     assert (size_folder(out, 4) / "runs" / "stage1" / "best.pt").is_file()
     assert not (size_folder(out, 3) / "runs" / "stage1").exists()
     assert "tiny_no_geometry" in record["sizes"]["4"]["results"]["test"]
+    assert set(record["transfer"]) == {"unseen world (seed 5)"}
     doc = cfg.results_md.read_text()
-    for text in ("Recall@1 against train rooms", "| 3 |", "| 4 |", "histogram"):
+    for text in ("Recall@1 against train rooms", "| 3 |", "| 4 |", "histogram", "unseen world"):
         assert text in doc
     assert (tmp_path / "docs" / "images" / "scaling_recall.png").read_bytes()[:4] == b"\x89PNG"
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*.json") if "results" in p.parts}

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cgisnet.data.tuples import OFFICIAL_SIZE_QUOTA, TupleConfig, TupleSampler
+from cgisnet.data.tuple_config import OFFICIAL_SIZE_QUOTA, TupleConfig
+from cgisnet.data.tuples import TupleSampler
 from cgisnet.io.artifacts import PlaceTuples
 from cgisnet.io.errors import FormatError
 from cgisnet.scannetpr.tuples import ScanKeyframes, tuples_document

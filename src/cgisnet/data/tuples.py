@@ -35,50 +35,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cgisnet.data.tuple_config import TupleConfig
 from cgisnet.io.artifacts import PlaceTuples
 from cgisnet.io.errors import InputError
 from cgisnet.io.layout import keyframe_id
 
 log = logging.getLogger(__name__)
 
-OTHER_NEGATIVE_RULES = ("intended", "official")
-
-OFFICIAL_SIZE_QUOTA: tuple[tuple[int, int], ...] = ((9000, 2**31 - 1), (7000, 8999), (5000, 6999))
-"""The official bins (inclusive point-count ranges), at most one negative in each."""
-
-
-@dataclass(frozen=True)
-class TupleConfig:
-    """How training tuples are drawn."""
-
-    num_positives: int = 2
-    """Positives per tuple (m = 2); anchors with fewer positives are skipped."""
-    num_negatives: int = 6
-    """Negatives per tuple (n = 6): one same-scan negative (when there is one), the rest from
-    other scenes."""
-    other_negative: str = "intended"
-    """Rule for n*: "intended" (negative to the anchor and every negative) or "official"
-    (the authors' code: a keyframe of the anchor's own scene)."""
-    rescan_negatives: int = 0
-    """How many of the cross-scene negatives are drawn from other scans of the anchor's scene
-    instead (0 = the official rule: rescans are never negatives)."""
-    size_quota: tuple[tuple[int, int], ...] | None = None
-    """Inclusive point-count bins holding at most one negative each (`OFFICIAL_SIZE_QUOTA`
-    reproduces the authors' GPU-memory control); None = no quota."""
-    seed: int = 0
-    """Seed of the anchor order and of every tuple (mixed with epoch and step)."""
-
-    def __post_init__(self) -> None:
-        if self.other_negative not in OTHER_NEGATIVE_RULES:
-            raise ValueError(
-                f"other_negative must be one of {OTHER_NEGATIVE_RULES}, got {self.other_negative!r}"
-            )
-        if self.num_positives < 1 or self.num_negatives < 1:
-            raise ValueError("a tuple needs at least one positive and one negative")
-        if not 0 <= self.rescan_negatives < self.num_negatives:
-            raise ValueError(
-                f"rescan_negatives must lie in [0, num_negatives), got {self.rescan_negatives}"
-            )
+DEFAULT_TUPLES = TupleConfig()
 
 
 @dataclass(frozen=True)
@@ -101,7 +65,7 @@ class TupleSampler:
     def __init__(
         self,
         tuples: PlaceTuples,
-        cfg: TupleConfig = TupleConfig(),
+        cfg: TupleConfig = DEFAULT_TUPLES,
         num_points: Mapping[str, int] | None = None,
     ) -> None:
         self.cfg = cfg
@@ -172,10 +136,14 @@ class TupleSampler:
                 + (" (other_negative='official' needs 2)" if need == 3 else "")
             )
         pool = int(np.sort(np.bincount(self.scene_of))[::-1][need - 1 :].sum())
-        if pool < self.cfg.num_negatives:
-            raise InputError(f"{path}: the split's scenes ({', '.join(self.scene_names)}) leave "
-                             f"{pool} keyframe(s) to draw {self.cfg.num_negatives} negatives from: "
-                             "lower tuples.num_negatives or train on more scenes")  # fmt: skip
+        # At least this many come from other scenes: all but the same-scan one and the rescans.
+        cross = max(1, self.cfg.num_negatives - 1 - self.cfg.rescan_negatives)
+        if pool < cross:
+            raise InputError(
+                f"{path}: the split's scenes ({', '.join(self.scene_names)}) leave {pool} "
+                f"keyframe(s) to draw {cross} of the {self.cfg.num_negatives} negatives from: "
+                "lower tuples.num_negatives or train on more scenes"
+            )
 
     def __len__(self) -> int:
         return len(self.anchors)
@@ -236,9 +204,11 @@ class TupleSampler:
         while len(chosen) < cfg.num_negatives:
             pick = self._random_keyframe(scan_pool, rng, room, exclude=chosen)
             if pick is None:  # every candidate is used or over quota: a shorter tuple is wrong
-                raise InputError(f"anchor {self.keys[anchor]}: cannot draw {cfg.num_negatives} "
-                                 "distinct negatives (too few keyframes in other scenes, or a "
-                                 "too tight size quota): lower tuples.num_negatives")  # fmt: skip
+                raise InputError(
+                    f"anchor {self.keys[anchor]}: cannot draw {cfg.num_negatives} distinct "
+                    "negatives (too few keyframes in other scenes, or a too tight size quota): "
+                    "lower tuples.num_negatives"
+                )
             chosen.append(self._take(pick, room))
         return PlaceTuple(anchor, positives, tuple(chosen), int(other))
 

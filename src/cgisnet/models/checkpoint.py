@@ -90,8 +90,9 @@ def _check_digest(path: Path, state: dict[str, Any]) -> None:
     try:
         digest = state_digest(state)
     except ValueError as exc:  # containers nested past MAX_DEPTH
-        raise FormatError(path, "contents", f"containers nested at most {MAX_DEPTH} deep",
-                          str(exc)) from None  # fmt: skip
+        raise FormatError(
+            path, "contents", f"containers nested at most {MAX_DEPTH} deep", str(exc)
+        ) from None
     if digest != stored:
         raise FormatError(
             path,

@@ -94,9 +94,11 @@ def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path) ->
             count *= n
         if count * dtype.itemsize != info.file_size - f.tell():
             raise FormatError(
-                path, name, f"{info.file_size - f.tell()} bytes of data after its header",
+                path,
+                name,
+                f"{info.file_size - f.tell()} bytes of data after its header",
                 f"shape {shape} of {dtype} ({count * dtype.itemsize} bytes)",
-            )  # fmt: skip
+            )
         data = f.read(count * dtype.itemsize)
     order = "F" if fortran else "C"
     return np.frombuffer(data, dtype, count).reshape(shape, order=order).copy(order="K")
@@ -109,8 +111,12 @@ def _read_arrays(path: Path) -> dict[str, np.ndarray]:
             infos = {i.filename.removesuffix(".npy"): i for i in archive.infolist()}
             for info in infos.values():  # stored members hold no more than the file
                 if info.file_size > max(size, info.compress_size * 1100):
-                    raise FormatError(path, info.filename, "a member its file can hold",
-                                      f"{info.file_size} bytes declared")  # fmt: skip
+                    raise FormatError(
+                        path,
+                        info.filename,
+                        "a member its file can hold",
+                        f"{info.file_size} bytes declared",
+                    )
             return {k: _read_member(archive, infos[k], path) for k in MEMBERS if k in infos}
     except FormatError:
         raise
@@ -146,8 +152,12 @@ def load_descriptors(path: str | Path) -> DescriptorFile:
     bad = ~np.isfinite(x).all(axis=1)
     if bad.any():
         row = int(np.argmax(bad))
-        raise FormatError(path, f"descriptors row {row} ({keys[row]})", "finite values",
-                          f"NaN or infinity in {int(bad.sum())} of {len(x)} rows")  # fmt: skip
+        raise FormatError(
+            path,
+            f"descriptors row {row} ({keys[row]})",
+            "finite values",
+            f"NaN or infinity in {int(bad.sum())} of {len(x)} rows",
+        )
     if len(set(keys.tolist())) != len(keys):
         raise FormatError(path, "keys", "each keyframe once", "a repeated key")
     text = _text(arrays, "config", path, "{}")

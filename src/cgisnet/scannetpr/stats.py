@@ -287,8 +287,11 @@ def write_stats(build_dir: str | Path) -> dict[str, Any]:
     root = BuildLayout.of(build_dir).root
     stats = read_json_or_none(root / STATS_JSON)
     dataset_id = Manifest.read(root).dataset_id
-    if not (isinstance(stats, dict) and stats.get("format") == FORMAT
-            and stats.get("dataset_id") == dataset_id):  # fmt: skip
+    if not (
+        isinstance(stats, dict)
+        and stats.get("format") == FORMAT
+        and stats.get("dataset_id") == dataset_id
+    ):
         stats = dataset_stats(root)  # (reads every keyframe cloud: only when the build changed)
     write_if_changed(root / STATS_JSON, json_bytes(stats))
     write_if_changed(root / STATS_MD, stats_markdown(stats).encode())

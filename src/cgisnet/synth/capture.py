@@ -73,11 +73,14 @@ def scene_layout(cfg: SynthConfig, scene_index: int, room_type: str, style: int 
     world's scheme `style` of its room type."""
     style_seed = zlib.crc32(f"{cfg.seed}/{room_type}/{style}".encode())
     return generate_layout(
-        room_type, np.random.default_rng([cfg.seed, scene_index, 0]), style_seed,
-        colour_jitter=cfg.room_colour_jitter, size_jitter=cfg.furniture_size_jitter,
+        room_type,
+        np.random.default_rng([cfg.seed, scene_index, 0]),
+        style_seed,
+        colour_jitter=cfg.room_colour_jitter,
+        size_jitter=cfg.furniture_size_jitter,
         variation_seed=zlib.crc32(f"{cfg.seed}/room/{scene_index}".encode()),
         room_size_spread=cfg.room_size_spread,
-    )  # fmt: skip
+    )
 
 
 class _Renderer:
@@ -201,9 +204,15 @@ def generate_scan(cfg: SynthConfig, job: ScanJob, root: Path) -> dict:
     num = scan_frames(cfg, scene, scan)
     style = trajectory_style(cfg, scene, scan)
     poses_room, valid = plan_trajectory(
-        layout, rng, num, cfg.walk_speed_m_s * style.speed, cfg.invalid_pose_fraction,
-        style.height_m, style.pitch_deg, style.look_around,
-    )  # fmt: skip
+        layout,
+        rng,
+        num,
+        cfg.walk_speed_m_s * style.speed,
+        cfg.invalid_pose_fraction,
+        style.height_m,
+        style.pitch_deg,
+        style.look_around,
+    )
     exposure = exposure_drift(cfg, scene, scan, 1.0 + 0.03 * smooth_noise(rng, num, 30.0))
     frame_seed = int(rng.integers(1 << 62))
     categories = layout.categories()

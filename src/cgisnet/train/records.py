@@ -43,8 +43,9 @@ class MetricsLog:
                     raise ValueError(f"a {type(record).__name__}")
             except (ValueError, RecursionError) as exc:
                 if n == len(lines):
-                    log.warning("%s: line %d is torn (the run was killed mid-write); "
-                                "left out", self.path, n)  # fmt: skip
+                    log.warning(
+                        "%s: line %d is torn (the run was killed mid-write); left out", self.path, n
+                    )
                     break
                 raise FormatError(self.path, f"line {n}", "a JSON object", str(exc)[:80]) from None
             records.append(record)

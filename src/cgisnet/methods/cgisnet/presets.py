@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from cgisnet.data.inputs import InputConfig
-from cgisnet.data.tuples import OFFICIAL_SIZE_QUOTA, TupleConfig
+from cgisnet.data.tuple_config import OFFICIAL_SIZE_QUOTA, TupleConfig
 from cgisnet.methods.cgisnet.place_head import PlaceHeadConfig
 from cgisnet.train.loop import LoopConfig
 from cgisnet.train.optimiser import AdamConfig

@@ -30,7 +30,7 @@ from typing import Any, Literal
 import numpy as np
 
 from cgisnet.data.inputs import canonicalise, content_key, draw_rng, sample_of
-from cgisnet.data.tuples import TupleConfig
+from cgisnet.data.tuple_config import TupleConfig
 from cgisnet.io.cloud import Cloud
 from cgisnet.methods.dh3d.describer import IndoorDH3DDescriber, dh3d_points
 from cgisnet.methods.dh3d.network import (

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from cgisnet.data.tuples import TupleConfig
+from cgisnet.data.tuple_config import TupleConfig
 from cgisnet.losses.batch_hard_triplet import BatchHardTripletConfig, batch_hard_triplet_loss
 from cgisnet.methods.minkloc3d.augment import MinkLoc3DAugmentConfig, prepare_minkloc3d
 from cgisnet.methods.minkloc3d.describer import (

@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
-from cgisnet.data.tuples import TupleConfig
+from cgisnet.data.tuple_config import TupleConfig
 from cgisnet.methods.netvlad.describer import default_name
 from cgisnet.methods.netvlad.network import ImageNetVLADConfig
 from cgisnet.train.loop import LoopConfig

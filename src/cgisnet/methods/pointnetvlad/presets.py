@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from cgisnet.data.tuples import TupleConfig
+from cgisnet.data.tuple_config import TupleConfig
 from cgisnet.methods.point.config import PointAdamConfig, PointTrainingConfig
 from cgisnet.methods.point.spec import PointMethod
 from cgisnet.methods.pointnetvlad.network import (
