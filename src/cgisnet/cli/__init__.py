@@ -28,6 +28,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "import a posed RGB-D sequence as a ScanNet-layout scan",
     ),
     "build": ("cgisnet.cli.build", "build the ScanNetPR place-recognition dataset from scans"),
+    "import-checkpoint": (
+        "cgisnet.cli.import_checkpoint",
+        "convert an official CGiS-Net checkpoint (stage 1 or 2) into a cgisnet one",
+    ),
     "train-segmentation": (
         "cgisnet.cli.train_segmentation",
         "stage 1: train the KPConv encoder-decoder for semantic segmentation",

@@ -3,7 +3,9 @@
 `PlaceDescriber(net, pipeline, name)` prepares each cloud with the deterministic stage-2 input
 (`InputPipeline.place_input`: canonical order, re-grid, a point cap seeded by the cloud's key, no
 random grid rotation), so a descriptor depends on neither point order nor batch-mates, and repeated
-evaluation is identical. `load_place_describer(path)` rebuilds one from a stage-2 checkpoint alone.
+evaluation is identical (a network with the official shadow-as-zero max pool, as imported from the
+authors' files, describes one cloud a batch, as their test does). `load_place_describer(path)`
+rebuilds one from a stage-2 checkpoint alone.
 """
 
 from __future__ import annotations
@@ -35,6 +37,10 @@ class PlaceDescriber:
                 f"{pipeline.config.use_colour}) but the encoder takes "
                 f"{net.kpconv_cfg.in_features_dim}"
             )
+        if net.kpconv_cfg.pool_shadow_as_zero:
+            # the official max pool makes a cloud depend on its batch-mates: one cloud a batch,
+            # as the official test runs (imported checkpoints, methods.cgisnet.authors)
+            batch_size = 1
         self.net, self.pipeline, self.name, self.batch_size = net, pipeline, name, batch_size
 
     @property
