@@ -183,6 +183,7 @@ def run_build(
         if release:
             tsv, frames_for = None, set()  # release records depend on the release folder only
             report = _import_release(dirs, mine, out, cfg, overwrite, release_centroids, progress)
+            _check_release(scans_root, out, mine, cfg, split_lists)
         else:
             frames_for = set()
             if cfg.segmentation_frames:  # (a release holds its keyframes' clouds only)
@@ -219,3 +220,17 @@ def _import_release(dirs, mine, out, cfg, overwrite, release_centroids, progress
         {s: dirs[s] for s in mine}, out, cfg, overwrite, release_centroids, progress
     )
     return BuildReport(complete=False, built=built, up_to_date=sorted(set(mine) - set(built)))
+
+
+def _check_release(scans_root, out, mine, cfg, split_lists) -> None:
+    """The release's pickled lists against what was read (`scannetpr.release_lists`)."""
+    from cgisnet.scannetpr.release_lists import check_release
+
+    if not split_lists:
+        log.warning(
+            "release %s: no scannetv2_{train,val,test}.txt (ScanNet's split lists, which the "
+            "official loader reads from tools/Tasks/Benchmark/): every scan goes to 'test'; copy "
+            "them from ScanNet's repository (Tasks/Benchmark) next to scans/ to keep the splits",
+            scans_root,
+        )
+    check_release(scans_root, out, mine, cfg)

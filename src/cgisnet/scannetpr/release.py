@@ -89,9 +89,18 @@ def read_release_scan(
             f"{scan_dir}: no {UNMEANED_DIR}/ folder. The place position of a keyframe is the world "
             f"centroid of its un-meaned cloud ({UNMEANED_DIR}/<scan>_<i>_sub.ply) mapped by "
             f"pose/<i>.txt; the zero-meaned {MEANED_DIR}/ files keep only the shape, so the 2 m/4 m "
-            "training pairs, the 3 m database and the 3 m success rule cannot be recovered. Rebuild "
-            "from raw ScanNet with `cgisnet build`, or pass --release-centroids camera to use camera "
-            "centres instead (an approximation)."
+            "training pairs, the 3 m database and the 3 m success rule cannot be recovered. To "
+            f"make {UNMEANED_DIR}/: run the official generator's first step (the per-frame "
+            "sub-maps of datasets/ScannetTriple.py, docs/paper.md E.2) on the raw ScanNet scans, "
+            "or build from the raw scans with `cgisnet build --scans SCANNET_ROOT` (which makes "
+            "the clouds and their positions itself); or pass --release-centroids camera to use "
+            "camera centres instead (an approximation)."
+        )
+    if frames and not (scan_dir / "pose").is_dir():
+        raise ReleaseError(
+            f"{scan_dir}: no pose/ folder. A keyframe's world position is its cloud's centroid "
+            "mapped by pose/<i>.txt (the camera-to-world matrix of frame i); copy the scan's "
+            "pose/ folder from ScanNet's export (SensReader's output of <scan>.sens) into it"
         )
     decisions, keyframes = [], []
     any_label = False
