@@ -132,3 +132,16 @@ def test_the_official_other_negative_on_two_scenes_is_refused_up_front_saying_wh
         sampler = TupleSampler(doc, TupleConfig(num_positives=2, other_negative="official"))
         sampler.epoch_tuples(1)
     assert "cannot draw" not in str(err.value)
+
+
+def test_synth_over_a_scan_folder_it_did_not_write_is_one_line_and_keeps_it(tmp_path, capsys):
+    from cgisnet.cli import main
+
+    foreign = tmp_path / "scans" / "scene0000_00"
+    foreign.mkdir(parents=True)
+    (foreign / "scene0000_00.sens").write_bytes(b"a real scan")
+    argv = ["synth", "--out", str(tmp_path), "--preset", "tiny", "--set", "scenes=1"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("cgisnet synth: error:") and "not written by cgisnet synth" in err[-1]
+    assert (foreign / "scene0000_00.sens").read_bytes() == b"a real scan"

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from cgisnet.io.atomic import atomic_write_text
+from cgisnet.io.errors import OutputExistsError
 from cgisnet.io.jsonio import read_json_or_none
 from cgisnet.scannet import (
     ScanInfo,
@@ -188,7 +189,7 @@ def generate_scan(cfg: SynthConfig, job: ScanJob, root: Path) -> dict:
     if scan_dir.exists():
         # Only ever delete what this generator wrote (never a real scan in a ScanNet folder).
         if not ((scan_dir / MARKER).is_file() or (scan_dir / IN_PROGRESS).is_file()):
-            raise FileExistsError(
+            raise OutputExistsError(
                 f"{scan_dir} exists and was not written by cgisnet synth; refusing to replace it"
             )
         shutil.rmtree(scan_dir)  # a half-written scan of an interrupted run, or an overwrite
