@@ -142,6 +142,7 @@ def test_synth_over_a_scan_folder_it_did_not_write_is_one_line_and_keeps_it(tmp_
     (foreign / "scene0000_00.sens").write_bytes(b"a real scan")
     argv = ["synth", "--out", str(tmp_path), "--preset", "tiny", "--set", "scenes=1"]
     assert main(argv) == 1
-    err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("cgisnet synth: error:") and "not written by cgisnet synth" in err[-1]
+    errors = [ln for ln in capsys.readouterr().err.splitlines() if "error" in ln]
+    assert len(errors) == 1 and "cgisnet synth: error:" in errors[0]  # after the progress bar
+    assert "not written by cgisnet synth" in errors[0] and "Traceback" not in errors[0]
     assert (foreign / "scene0000_00.sens").read_bytes() == b"a real scan"
