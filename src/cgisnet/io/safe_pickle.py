@@ -109,8 +109,18 @@ def loads_pickle(data: bytes, source: str | Path = "pickle") -> Any:
             f"a request for {exc.module}.{exc.name}, refused without running it",
         ) from None
     # a damaged pickle raises any of these (truncated, bad opcode, bad NumPy state, recursion)
-    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, KeyError, IndexError,
-            AttributeError, RecursionError, MemoryError, OverflowError) as exc:  # fmt: skip
+    except (
+        pickle.UnpicklingError,
+        EOFError,
+        ValueError,
+        TypeError,
+        KeyError,
+        IndexError,
+        AttributeError,
+        RecursionError,
+        MemoryError,
+        OverflowError,
+    ) as exc:
         raise FormatError(
             source, "pickle", "a readable pickle", f"{type(exc).__name__}: {str(exc)[:200]}"
         ) from None

@@ -169,8 +169,11 @@ def check_release(scans_root: Path, out: Path, scans: list[str], cfg) -> dict[st
         log.warning(
             "release: %d of %d keyframes' (positive, negative) lists in vlad_pos_neg.pkl differ "
             "from the %g m / %g m rule on the world centroids (%s)",
-            report["pairs_differ"], report["pairs_differ"] + report["pairs_same"],
-            cfg.positive_m, cfg.negative_m, out / CHECK_FILE,
-        )  # fmt: skip
+            report["pairs_differ"],
+            report["pairs_differ"] + report["pairs_same"],
+            cfg.positive_m,
+            cfg.negative_m,
+            out / CHECK_FILE,
+        )
     write_json(out / CHECK_FILE, report)
     return report

@@ -119,9 +119,12 @@ def load_stage1(path: Path, neighbor_limits: tuple[int, ...] | None) -> tuple[KP
     kcfg = authors.kpconv_config(cfg, int(head.shape[0]), neighbor_limits)
     model = KPFCNN(kcfg)
     load_weights(
-        model, authors.stage1_names(weights), path, "model_state_dict",
+        model,
+        authors.stage1_names(weights),
+        path,
+        "model_state_dict",
         "the KPFCNN its parameters.txt describes",
-    )  # fmt: skip
+    )
     return model.eval(), _provenance(path, state, 1)
 
 
@@ -182,9 +185,12 @@ def import_checkpoint(
     head_cfg = authors.head_config(cfg, weights, tuple(encoder.level_dims))
     head = make_head(head_cfg, 0)
     load_weights(
-        head, authors.stage2_names(weights), path, "model_state_dict",
+        head,
+        authors.stage2_names(weights),
+        path,
+        "model_state_dict",
         f"the PRNet of num_feat = {cfg.get('num_feat')} on this encoder",
-    )  # fmt: skip
+    )
     net = CGiSNet(encoder, head)
     cap = cfg.get("max_val_points")
     colour = encoder.cfg.in_features_dim == 4
