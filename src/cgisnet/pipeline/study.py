@@ -12,8 +12,10 @@ with what is there so far.
 
 from __future__ import annotations
 
+import fcntl
 import logging
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -94,12 +96,18 @@ class StudyConfig:
     """The study's document (tables, plots beside it in `images/`); None: none."""
     title: str = "study"
     """Name of the study in its log lines."""
+    only: tuple[int, ...] = ()
+    """Run only these sizes of `train_rooms` (empty: all): two processes can share the study's
+    two cores, one running the largest size (with its ablations and the transfer targets), the
+    other the smaller sizes once the largest size's stage 1 is finished."""
 
     def __post_init__(self) -> None:
         if not self.train_rooms or any(n < 1 for n in self.train_rooms):
             raise ValueError(f"train_rooms must be sizes >= 1, got {self.train_rooms}")
         if len(set(self.train_rooms)) != len(self.train_rooms):
             raise ValueError(f"train_rooms must be distinct, got {self.train_rooms}")
+        if not set(self.only) <= set(self.train_rooms):
+            raise ValueError(f"only {self.only} must be sizes of train_rooms {self.train_rooms}")
 
 
 def size_folder(out: Path, rooms: int) -> Path:
@@ -112,14 +120,16 @@ def run_study(cfg: StudyConfig, out: Path) -> dict:
 
     out = Path(out)
     world = out / "world"
-    record = read_json_or_none(out / STUDY_FILE) or {"sizes": {}}
     start = time.perf_counter()
     log.info("%s: world of %d rooms -> %s", cfg.title, cfg.world.scenes, world)
     generate_world(replace(cfg.world, workers=cfg.run.workers), world)
     largest = max(cfg.train_rooms)
     shared = size_folder(out, largest) / "runs"
     order = [largest, *(n for n in cfg.train_rooms if n != largest)]
-    jobs = [(n, ()) for n in order] + ([(largest, cfg.ablations)] if cfg.ablations else [])
+    chosen = set(cfg.only or cfg.train_rooms)
+    jobs = [(n, ()) for n in order if n in chosen]
+    if cfg.ablations and largest in chosen:
+        jobs.append((largest, cfg.ablations))
     for rooms, ablations in jobs:
         run = replace(
             cfg.run,
@@ -131,26 +141,17 @@ def run_study(cfg: StudyConfig, out: Path) -> dict:
         )
         t0, c0 = time.perf_counter(), cpu_seconds()
         done = run_pipeline(run, size_folder(out, rooms), world)
-        runs = record["sizes"].get(str(rooms), {}).get("runs", [])
-        # Every completed invocation of this size; a re-run skips what is done (its steps then
-        # take seconds), so the sums are the work this size took.
-        runs.append(
-            {
-                "seconds": done["seconds"],
-                "cpu_seconds": done["cpu_seconds"],
-                "wall_s": time.perf_counter() - t0,
-                "cpu_s": cpu_seconds() - c0,
-            }
-        )
-        record["sizes"][str(rooms)] = {
-            "folder": size_folder(out, rooms).name,
-            "results": {
-                split: {m: str(Path(p).relative_to(out)) for m, p in methods.items()}
-                for split, methods in done["results"].items()
-            },
-            "runs": runs,
+        this_run = {
+            "seconds": done["seconds"],
+            "cpu_seconds": done["cpu_seconds"],
+            "wall_s": time.perf_counter() - t0,
+            "cpu_s": cpu_seconds() - c0,
         }
-        write_json(out / STUDY_FILE, record)
+        results = {
+            split: {m: str(Path(p).relative_to(out)) for m, p in methods.items()}
+            for split, methods in done["results"].items()
+        }
+        record = _record_size(out, rooms, results, this_run)
         log.info(
             "%s: %d train rooms done in %.0f s (this run)",
             cfg.title,
@@ -159,13 +160,44 @@ def run_study(cfg: StudyConfig, out: Path) -> dict:
         )
         if cfg.results_md is not None:
             write_study_doc(cfg, out, record)
-    transfer = transfer_targets(cfg, out)
+    transfer = transfer_targets(cfg, out) if largest in chosen else {}
     if transfer:
-        record["transfer"] = evaluate_transfer(cfg, out, transfer)
-        write_json(out / STUDY_FILE, record)
+        found = evaluate_transfer(cfg, out, transfer)
+        with _locked(out):
+            record = read_json_or_none(out / STUDY_FILE) or {"sizes": {}}
+            record["transfer"] = found
+            write_json(out / STUDY_FILE, record)
         if cfg.results_md is not None:
             write_study_doc(cfg, out, record)
+    record = read_json_or_none(out / STUDY_FILE) or {"sizes": {}}
     log.info("%s: done in %.0f s -> %s", cfg.title, time.perf_counter() - start, out / STUDY_FILE)
+    return record
+
+
+@contextmanager
+def _locked(out: Path):
+    """`study.json`'s read-modify-write, one process at a time (two may share a study)."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".study.lock", "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _record_size(out: Path, rooms: int, results: dict, this_run: dict) -> dict:
+    """`study.json` with this size's results and one more completed invocation (every completed
+    invocation is kept: a re-run skips what is done, so the sums are the work the size took)."""
+    with _locked(out):
+        record = read_json_or_none(out / STUDY_FILE) or {"sizes": {}}
+        runs = record["sizes"].get(str(rooms), {}).get("runs", [])
+        record["sizes"][str(rooms)] = {
+            "folder": size_folder(out, rooms).name,
+            "results": results,
+            "runs": [*runs, this_run],
+        }
+        write_json(out / STUDY_FILE, record)
     return record
 
 

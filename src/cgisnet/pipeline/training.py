@@ -80,10 +80,10 @@ def train_cgisnet(
     with steps("stage 1 (segmentation)"):
         for colour in reversed(colours):  # with colour first: the one the paper's model uses
             if cfg.stage1_from is not None:
-                if not (stage1[colour] / "best.pt").is_file():
+                if not (stage1[colour] / "summary.json").is_file():  # written when it ends
                     raise MissingInputError(
                         f"stage1_from {root}: no finished stage-1 run {stage1[colour].name}/ "
-                        "(best.pt) there"
+                        "(best.pt and summary.json) there"
                     )
                 continue
             seg_cfg = replace(seg, input=replace(seg.input, use_colour=colour))
