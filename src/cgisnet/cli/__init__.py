@@ -51,6 +51,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "extract": ("cgisnet.cli.extract", "descriptors of a split's keyframes"),
     "evaluate": ("cgisnet.cli.evaluate", "the paper's protocol -> results.json"),
     "query": ("cgisnet.cli.query", "top-k places of a cloud from a saved database"),
+    "upgrade-database": (
+        "cgisnet.cli.upgrade_database",
+        "store a place database's registration keypoints (a database saved before re-ranking)",
+    ),
     "demo": ("cgisnet.cli.demo", "run the whole pipeline on a generated world"),
     "bench": ("cgisnet.cli.bench", "the pipeline at benchmark scale (results document)"),
     "study": ("cgisnet.cli.study", "the data-scaling study: the pipeline at growing train sets"),

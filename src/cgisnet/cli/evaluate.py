@@ -19,6 +19,7 @@ from cgisnet.cli.options import (
     add_method_arguments,
     check_device,
     config_from_args,
+    with_rerank_k,
 )
 from cgisnet.io.errors import ConfigError
 from cgisnet.retrieval.evaluate import PRESETS, EvaluateConfig
@@ -36,6 +37,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "is optional)",
     )
     parser.add_argument("--name", help="method name in results.json (default: the describer's)")
+    parser.add_argument(
+        "--rerank",
+        type=int,
+        metavar="K",
+        help="re-rank each query's top K by registration and report the pose (the same as "
+        "--set rerank.k=K)",
+    )
     add_config_arguments(parser, PRESETS, "default")
 
 
@@ -47,6 +55,27 @@ def run(args: argparse.Namespace) -> int:
     check_device(args.device)
     if args.method is None and args.descriptors is None:
         raise ConfigError("give --method or --descriptors")
+    if args.rerank is not None:
+        cfg = with_rerank_k(cfg, args.rerank)
+    if cfg.rerank.k > 0:
+        from cgisnet.methods.rerank_evaluation import evaluate_reranked
+        from cgisnet.methods.rerank_metrics import rerank_line
+
+        if args.method is None:
+            raise ConfigError("re-ranking describes the split again: give --method")
+        results = evaluate_reranked(
+            args.dataset,
+            args.split,
+            args.method,
+            args.out,
+            cfg,
+            args.device,
+            args.name,
+            progress=not args.no_progress,
+        )
+        print(results_line(results, args.out))
+        print(rerank_line(results))
+        return 0
     if args.descriptors is not None:
         results = evaluate_saved(
             args.dataset,

@@ -60,4 +60,12 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     print(extraction_line(done, describer, args.split, args.out, args.database))
+    if args.database is not None:  # the registration keypoints re-ranking reads, stored once
+        from cgisnet.query.database_clouds import upgrade_database
+        from cgisnet.query.recognizer import open_database
+
+        path = upgrade_database(
+            args.database, open_database(args.database), cfg.rerank.registration, describer
+        )
+        print(f"registration keypoints of {done.database_size} places -> {path}")
     return 0

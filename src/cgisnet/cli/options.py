@@ -116,3 +116,14 @@ def check_device(name: str) -> str:
     if name in ("auto", "cpu", "cuda") or (kind == "cuda" and index.isdigit()):
         return name
     raise ConfigError(f"--device {name!r}: expected auto, cpu, cuda or cuda:N")
+
+
+def with_rerank_k(cfg: Any, k: int) -> Any:
+    """`cfg` (a config with a `rerank` section) with `rerank.k = k`: what `--rerank K` means,
+    checked as `--set rerank.k=K` would be."""
+    from dataclasses import replace
+
+    try:
+        return replace(cfg, rerank=replace(cfg.rerank, k=k))
+    except ValueError as exc:
+        raise ConfigError(f"--rerank {k}: {exc}") from None

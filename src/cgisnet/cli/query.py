@@ -21,6 +21,7 @@ from cgisnet.cli.options import (
     add_method_arguments,
     check_device,
     config_from_args,
+    with_rerank_k,
 )
 from cgisnet.io.errors import ConfigError, InputError
 from cgisnet.retrieval.evaluate import PRESETS, EvaluateConfig
@@ -62,6 +63,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--build-config", type=Path, help="crop settings from a build's config.json"
     )
     parser.add_argument("-k", type=int, default=5, help="places per query (default 5)")
+    parser.add_argument(
+        "--rerank",
+        type=int,
+        metavar="K",
+        help="re-rank the top K by registration and give the query's pose (the same as "
+        "--set rerank.k=K)",
+    )
+    parser.add_argument(
+        "--json", type=Path, help="write every query's places and pose to this JSON file"
+    )
     add_config_arguments(parser, PRESETS, "default")
 
 
@@ -105,6 +116,10 @@ def run(args: argparse.Namespace) -> int:
         queries, _ = scan_frame_clouds(args.scan, args.frames, _crop_config(args))
         if not queries:
             raise InputError(f"{args.scan}: no usable frame in the range")
+    if args.rerank is not None:
+        cfg = with_rerank_k(cfg, args.rerank)
+    if cfg.rerank.k > 0:
+        return _locate(args, cfg, recognizer, queries)
     tables = []
     for start in range(0, len(queries), cfg.batch_size):
         batch = queries[start : start + cfg.batch_size]
@@ -112,4 +127,38 @@ def run(args: argparse.Namespace) -> int:
         found = recognizer.query(inputs, args.k, [q.key for q in batch])
         tables += [format_matches(q, m) for q, m in zip(batch, found, strict=True)]
     print("\n\n".join(tables))
+    if args.json is not None:
+        from cgisnet.io.jsonio import write_json
+
+        write_json(args.json, {"queries": [{"key": q.key} for q in queries]})
+    return 0
+
+
+def _locate(args, cfg, recognizer, queries) -> int:
+    """Re-rank by registration and print (and write) each query's pose."""
+    from cgisnet.io.jsonio import write_json
+    from cgisnet.query.locate import Locator
+    from cgisnet.query.queries import QueryImage, format_located
+
+    if queries and isinstance(queries[0], QueryImage):
+        raise ConfigError("re-ranking registers clouds: give --cloud or --scan, not --image")
+    locator = Locator(recognizer, args.database, cfg.rerank)
+    out, tables = [], []
+    for start in range(0, len(queries), cfg.batch_size):
+        batch = queries[start : start + cfg.batch_size]
+        found = locator.locate([q.cloud for q in batch], args.k, [q.key for q in batch])
+        tables += [format_located(q, f) for q, f in zip(batch, found, strict=True)]
+        out += [{"key": q.key, **f.to_json()} for q, f in zip(batch, found, strict=True)]
+    print("\n\n".join(tables))
+    if args.json is not None:
+        write_json(
+            args.json,
+            {
+                "rerank_k": cfg.rerank.k,
+                "trusted_score": locator.threshold,
+                "database_keypoints": locator.source,
+                "queries": out,
+            },
+        )
+        print(f"poses -> {args.json}")
     return 0

@@ -114,3 +114,27 @@ def format_matches(query: QueryCloud | QueryImage, matches: list) -> str:
         ]
         lines.append("  ".join(cells).rstrip())
     return "\n".join(lines)
+
+
+def format_located(query: QueryCloud, located) -> str:
+    """`format_matches` of the re-ranked places (with each one's descriptor rank and
+    registration score), then the query's pose: where it is in the matched entry's world frame,
+    its score and whether it is trusted, or why there is none."""
+    lines = format_matches(query, located.matches).split("\n")
+    extra = ["descriptor_rank  score"] + [
+        f"{r:>15d}  {'-' if s is None else f'{s:.3f}':>5}"
+        for r, s in zip(located.descriptor_rank, located.scores, strict=True)
+    ]
+    lines = [lines[0]] + [f"{a}  {b}" for a, b in zip(lines[1:], extra, strict=True)]
+    pose = located.pose
+    if pose.pose is None:
+        lines.append(f"pose: none ({pose.reason})")
+    else:
+        where = located.matches[0].metadata.get("key", located.matches[0].index)
+        t = " ".join(f"{v:.3f}" for v in pose.pose[:3, 3])
+        lines.append(
+            f"pose in the world frame of {where}: camera at {t} m, score {pose.score:.3f}, "
+            f"{'trusted' if pose.trusted else 'not trusted'}"
+        )
+        lines += ["  " + " ".join(f"{v:9.5f}" for v in row) for row in pose.pose]
+    return "\n".join(lines)

@@ -21,6 +21,7 @@ from cgisnet.io.artifacts import GroundTruth
 from cgisnet.io.bounds import MAX_COUNT, check_between
 from cgisnet.io.errors import InputError
 from cgisnet.io.manifest import Keyframe, Manifest
+from cgisnet.registration.config import RerankConfig
 from cgisnet.retrieval.database import PlaceDatabase
 from cgisnet.retrieval.describe import describe_keyframes
 from cgisnet.retrieval.describer import Describer
@@ -262,6 +263,8 @@ class EvaluateConfig:
     """Recall ranks, the faiss index and its search parameters."""
     batch_size: int = 16
     """Clouds read and handed to the describer at a time."""
+    rerank: RerankConfig = field(default_factory=RerankConfig)
+    """Geometric re-ranking of the top K and the query's pose (`rerank.k=0`: none)."""
 
     def __post_init__(self) -> None:
         if self.batch_size < 1:

@@ -58,6 +58,15 @@ class PlaceDescriber:
 
         return batched_descriptors(self.net, len(clouds), self.batch_size, self.dim, part)
 
+    def describe_points(
+        self, clouds: Sequence[Cloud], keys: Sequence[str] | None = None
+    ) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
+        """The descriptors and, from the same pass, every input point's feature
+        (`point_features.describe_points`): what re-ranking's network correspondences use."""
+        from cgisnet.methods.cgisnet.point_features import describe_points
+
+        return describe_points(self, list(clouds), keys)
+
     def config(self) -> dict:
         return {
             "method": self.name,
