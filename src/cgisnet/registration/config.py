@@ -42,6 +42,8 @@ class RegistrationConfig:
     length-consistency tolerance of the spectral matrix, metres."""
     icp_iterations: int = 15
     """Point-to-plane ICP iterations after the robust estimate (0 = none)."""
+    icp_final_iterations: int = 3
+    """Then this many steps with every query keypoint, pairs within `overlap_m`."""
     icp_max_m: float = 0.2
     """ICP pairs farther apart than this are ignored, metres."""
     overlap_m: float = 0.1
@@ -78,6 +80,7 @@ class RegistrationConfig:
         check_between("icp_points", self.icp_points, 6, MAX_COUNT)
         check_between("ransac_iterations", self.ransac_iterations, 1, MAX_COUNT)
         check_between("icp_iterations", self.icp_iterations, 0, 10_000)
+        check_between("icp_final_iterations", self.icp_final_iterations, 0, 10_000)
         check_between("min_points", self.min_points, 3, MAX_COUNT)
         check_between("min_inliers", self.min_inliers, 3, MAX_COUNT)
         check_between("min_overlap", self.min_overlap, 0.0, 1.0)

@@ -37,16 +37,24 @@ def point_to_plane_icp(
     iterations: int,
     tree: cKDTree | None = None,
     tolerance: float = 1e-7,
+    src_normals: np.ndarray | None = None,
+    min_cos: float = 0.9,
 ) -> np.ndarray:
     """Refine `transform` (src frame → dst frame): each iteration pairs every moved source point
-    with its nearest destination point within `max_distance` and takes one point-to-plane step;
-    stops when a step moves less than `tolerance` (metres / radians) or fewer than 6 pairs remain."""
+    with its nearest destination point within `max_distance` (with `src_normals`, only pairs
+    whose normals agree to `min_cos`: a keypoint on an edge averages two surfaces and would pull
+    the planes apart) and takes one point-to-plane step; stops when a step moves less than
+    `tolerance` (metres / radians) or fewer than 6 pairs remain."""
     tree = cKDTree(dst) if tree is None else tree
     current = np.array(transform, np.float64)
     for _ in range(iterations):
         moved = apply(current, src)
         dist, j = tree.query(moved, k=1, distance_upper_bound=max_distance)
         keep = np.isfinite(dist)
+        if src_normals is not None:
+            jj = np.where(keep, j, 0)
+            cos = np.abs(np.einsum("ij,ij->i", src_normals @ current[:3, :3].T, dst_normals[jj]))
+            keep &= cos >= min_cos
         if keep.sum() < 6:
             break
         step = _step(moved[keep], dst[j[keep]], dst_normals[j[keep]])

@@ -100,15 +100,28 @@ def register(
             len(pairs),
         )
     tree = cKDTree(target.xyz) if target_tree is None else target_tree
+    some = even_subset(len(query), cfg.icp_points)
     transform = point_to_plane_icp(
-        query.xyz[even_subset(len(query), cfg.icp_points)],
+        query.xyz[some],
         target.xyz,
         target.normals,
         est.transform,
         cfg.icp_max_m,
         cfg.icp_iterations,
         tree,
+        src_normals=query.normals[some],
     )
+    if cfg.icp_iterations:  # a last few steps with every keypoint, at the overlap distance
+        transform = point_to_plane_icp(
+            query.xyz,
+            target.xyz,
+            target.normals,
+            transform,
+            cfg.overlap_m,
+            cfg.icp_final_iterations,
+            tree,
+            src_normals=query.normals,
+        )
     dist, j = tree.query(apply(transform, query.xyz), k=1, distance_upper_bound=cfg.overlap_m)
     near = np.isfinite(dist)
     overlap = float(near.mean())
