@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from cgisnet.io.errors import FormatError
-from cgisnet.methods.rerank_metrics import learn_threshold
+from cgisnet.methods.rerank_metrics import NO_THRESHOLD, learn_threshold
 from cgisnet.registration.cloud import prepare_cloud, prepare_clouds
 from cgisnet.registration.config import RegistrationConfig
 from cgisnet.registration.estimate import apply, kabsch
@@ -46,7 +46,7 @@ def test_moved_copy_is_registered_back(room, estimator, seed):
     assert reg.ok and reg.reason is None
     t_err, r_err = pose_error(reg.transform, np.linalg.inv(move))
     assert t_err < 1e-3 and r_err < 0.1, (t_err, r_err)
-    assert reg.score > 0.9
+    assert reg.overlap > 0.9 and reg.score >= 6
 
 
 def test_two_views_of_one_room_give_the_camera_pose(room):
@@ -160,4 +160,4 @@ def test_threshold_is_the_lowest_score_reaching_the_precision():
     assert (t, precision, count) == (0.8, 1.0, 2)
     t, precision, count = learn_threshold(records, 0.7, 0.5, 10.0)
     assert t == 0.6 and precision == 0.75
-    assert learn_threshold([], 0.9, 0.5, 10.0) == (1.0, None, 0)
+    assert learn_threshold([], 0.9, 0.5, 10.0) == (NO_THRESHOLD, None, 0)

@@ -8,6 +8,9 @@ from typing import Any
 
 import numpy as np
 
+NO_THRESHOLD = float(2**31 - 1)
+"""The threshold when there is nothing to learn it from: no pose is trusted."""
+
 POSE_BINS = ((0.25, 5.0), (0.5, 10.0))
 """(metres, degrees) bins of the share of poses within both."""
 
@@ -26,12 +29,13 @@ def is_good(record: dict, good_m: float, good_deg: float) -> bool:
 def learn_threshold(records: Sequence[dict], precision: float, good_m: float, good_deg: float):
     """(threshold, precision reached there, poses trusted there): the lowest registration score
     whose poses at or above it are right (`is_good`) at least `precision` of the time; if none
-    gets there, the score of the highest precision. (1.0, None, 0) with no pose at all."""
+    gets there, the score of the highest precision. (NO_THRESHOLD, None, 0) with no pose at
+    all (nothing is trusted)."""
     scored = [
         (r["top1"]["score"], is_good(r, good_m, good_deg)) for r in records if r["top1"]["pose"]
     ]
     if not scored:
-        return 1.0, None, 0
+        return NO_THRESHOLD, None, 0
     scores = np.array([s for s, _ in scored])
     good = np.array([g for _, g in scored], bool)
     best = None

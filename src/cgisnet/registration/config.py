@@ -17,6 +17,12 @@ class RegistrationConfig:
     features: str = "fpfh"
     """Local features the correspondences come from: "fpfh" (geometry, `fpfh`) or "network"
     (the per-point features of the network that made the descriptor; CGiS-Net only)."""
+    colour_weight: float = 500.0
+    """FPFH matching in [fpfh, colour_weight · rgb] (colours in [0, 1]; FPFH blocks sum to
+    100): > 0 lets the keypoints' colour tell apart shapes that look alike; 0 = shape only.
+    500 was chosen on the demo's val split (docs/reranking.md)."""
+    mutual: bool = True
+    """Correspondences are mutual nearest neighbours (else every query keypoint's nearest)."""
     estimator: str = "ransac"
     """Robust estimate from the correspondences: "ransac" (3-point hypotheses, most inliers)
     or "spectral" (SpectralGV: the leading eigenvector of the pairwise length-consistency
@@ -75,6 +81,7 @@ class RegistrationConfig:
         ):
             check_between(name, getattr(self, name), 1e-4, 100.0)
         check_between("colour_sigma", self.colour_sigma, 0.0, 100.0)
+        check_between("colour_weight", self.colour_weight, 0.0, 1e4)
         check_between("max_correspondences", self.max_correspondences, 3, MAX_COUNT)
         check_between("match_points", self.match_points, 3, MAX_COUNT)
         check_between("icp_points", self.icp_points, 6, MAX_COUNT)
@@ -101,7 +108,7 @@ class RerankConfig:
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     """How a query is registered to each candidate and scored."""
     trusted_score: float | None = None
-    """A pose is trusted when its registration score reaches this. None: `cgisnet evaluate`
+    """A pose is trusted when its registration score (inlier correspondences) reaches this. None: `cgisnet evaluate`
     learns it on `calibration_split` (the lowest score whose poses there reach
     `trusted_precision`); `cgisnet query` then uses `DEFAULT_TRUSTED_SCORE`."""
     trusted_precision: float = 0.95
@@ -117,7 +124,7 @@ class RerankConfig:
     def __post_init__(self) -> None:
         check_between("k", self.k, 0, 10_000)
         if self.trusted_score is not None:
-            check_between("trusted_score", self.trusted_score, 0.0, 1.0)
+            check_between("trusted_score", self.trusted_score, 0.0, float(MAX_COUNT))
         check_between("trusted_precision", self.trusted_precision, 0.0, 1.0)
         check_between("good_m", self.good_m, 0.0, 1000.0)
         check_between("good_deg", self.good_deg, 0.0, 180.0)

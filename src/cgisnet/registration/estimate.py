@@ -27,7 +27,7 @@ class Estimate:
 
 
 def mutual_matches(
-    query: np.ndarray, target: np.ndarray, limit: int, unit: bool = False
+    query: np.ndarray, target: np.ndarray, limit: int, unit: bool = False, mutual: bool = True
 ) -> np.ndarray:
     """(C, 2) int64 mutual nearest neighbours in feature space (L2; inner product for
     `unit`-norm features), the `limit` closest, from one matrix product."""
@@ -45,7 +45,7 @@ def mutual_matches(
         back_sim[-1] = -0.5 * np.einsum("ij,ij->i", q, q)
     back = (back_t @ back_sim).argmax(axis=1)
     dist = -sim[np.arange(len(q)), fwd]
-    i = np.flatnonzero(back[fwd] == np.arange(len(query)))
+    i = np.flatnonzero(back[fwd] == np.arange(len(query))) if mutual else np.arange(len(q))
     order = np.argsort(dist[i], kind="stable")[:limit]
     i = i[order]
     return np.stack([i, fwd[i]], axis=1).astype(np.int64)

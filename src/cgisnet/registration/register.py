@@ -22,8 +22,8 @@ class Registration:
     transform: np.ndarray | None
     """(4, 4) float64 query cloud frame → database cloud frame; None = no pose."""
     score: float
-    """What re-ranking sorts by (higher = better): the overlap (times the colour agreement);
-    0 when there is no pose."""
+    """What re-ranking sorts by (higher = better): the correspondences consistent with the
+    robust estimate (times the colour agreement with `colour_sigma`); 0 when there is no pose."""
     overlap: float
     """Fraction of the query's keypoints within `overlap_m` of the database's after ICP."""
     inliers: int
@@ -49,8 +49,12 @@ def even_subset(n: int, at_most: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, at_most).round().astype(np.int64))
 
 
-def _features(cloud: RegCloud, kind: str, role: str, at_most: int) -> tuple[np.ndarray, np.ndarray]:
+def _features(
+    cloud: RegCloud, kind: str, role: str, at_most: int, colour_weight: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     xyz, feats = _all_features(cloud, kind, role)
+    if kind == "fpfh" and colour_weight > 0:
+        feats = np.concatenate([feats, colour_weight * cloud.rgb], axis=1)
     keep = even_subset(len(xyz), at_most)
     return xyz[keep], feats[keep]
 
@@ -80,9 +84,12 @@ def register(
                 f"too few points: the {role} cloud has {len(cloud)} keypoints "
                 f"at {cfg.voxel_m:g} m (at least {cfg.min_points} needed)"
             )
-    q_xyz, q_feat = _features(query, cfg.features, "query", cfg.match_points)
-    t_xyz, t_feat = _features(target, cfg.features, "database", cfg.match_points)
-    pairs = mutual_matches(q_feat, t_feat, cfg.max_correspondences, cfg.features == "network")
+    q_xyz, q_feat = _features(query, cfg.features, "query", cfg.match_points, cfg.colour_weight)
+    t_xyz, t_feat = _features(target, cfg.features, "database", cfg.match_points,
+                              cfg.colour_weight)  # fmt: skip
+    pairs = mutual_matches(
+        q_feat, t_feat, cfg.max_correspondences, cfg.features == "network", cfg.mutual
+    )
     if len(pairs) < 3:
         return no_pose(f"no correspondences ({len(pairs)} mutual matches)", 0, len(pairs))
     src, dst = q_xyz[pairs[:, 0]], t_xyz[pairs[:, 1]]
@@ -132,7 +139,7 @@ def register(
             est.inliers,
             len(pairs),
         )
-    score = overlap
+    score = float(est.inliers)
     if cfg.colour_sigma > 0:
         diff = query.rgb[near] - target.rgb[j[near]]
         score *= float(np.exp(-np.mean(np.sum(diff**2, axis=1)) / (2 * cfg.colour_sigma**2)))

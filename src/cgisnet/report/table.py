@@ -114,6 +114,7 @@ def table_one(results_list: Sequence[dict]) -> str:
                 f"| {label} (ours: `{r['method']}`) | {row.inputs} | {dataset_label(r)} | "
                 f"{' | '.join(rec)} | {' | '.join(paper)} |"
             )
+            lines += _rerank_row(r, f"{label} (ours: `{r['method']}`)", row.inputs)
     for i, r in enumerate(results_list):
         if i not in matched:
             rec = [_pct(_recall(r, k)) for k in (1, 2, 3)]
@@ -121,7 +122,20 @@ def table_one(results_list: Sequence[dict]) -> str:
                 f"| `{r['method']}` (no paper row) | — | {dataset_label(r)} | {' | '.join(rec)} "
                 "| — | — | — |"
             )
+            lines += _rerank_row(r, f"`{r['method']}` (no paper row)", "—")
     return "\n".join(lines)
+
+
+def _rerank_row(results: dict, label: str, inputs: str) -> list[str]:
+    """The "+ re-ranking" row of a run evaluated with `rerank.k` (none otherwise)."""
+    rr = results.get("rerank")
+    if not rr:
+        return []
+    reg = rr.get("config", {}).get("registration", {})
+    how = f"top {rr.get('k')}, {reg.get('features', '?')} + {reg.get('estimator', '?')}"
+    rec = [_pct(rr.get("recall_at_k", {}).get(str(k))) for k in (1, 2, 3)]
+    return [f"| {label} + re-ranking ({how}) | {inputs} | {dataset_label(results)} | "
+            f"{' | '.join(rec)} | — | — | — |"]  # fmt: skip
 
 
 def how_obtained(results: dict) -> str:
