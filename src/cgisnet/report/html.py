@@ -18,6 +18,7 @@ from cgisnet.io.atomic import atomic_write_bytes
 from cgisnet.io.errors import FormatError
 from cgisnet.io.layout import confined
 from cgisnet.report.figures import write_thumbnail
+from cgisnet.report.registration_view import registration_section
 
 log = logging.getLogger(__name__)
 
@@ -152,7 +153,8 @@ def write_query_page(
         f"<h1>{html.escape(title)}</h1>\n"
         f"<p>{len(queries)} queries, {results['dataset'].get('database')} database clouds; "
         f"{n_fail} top-1 failures listed first. {recall}</p>\n"
-        "<p><label><input type='checkbox' id='failures'> show failures only</label></p>\n"
+        + registration_section(results, out_dir, lambda kid: cloud_path(results, kid, data_root))
+        + "<p><label><input type='checkbox' id='failures'> show failures only</label></p>\n"
         f"<table>\n{chr(10).join(rows)}\n</table>\n<script>{_SCRIPT}</script></body></html>\n"
     )
     path = out_dir / "index.html"
