@@ -85,8 +85,10 @@ def main() -> None:
     x, _ = describe_keyframes(describer, manifest, db_kfs, 16, False)
     database = PlaceDatabase.build(x, database_records(manifest, db_kfs, describer.name))
     clouds = read_clouds(manifest, queries)
-    print(f"load average {os.getloadavg()[0]:.2f}; {len(database)} database entries, "
-          f"{len(clouds)} queries, K = {args.k}, torch threads {torch.get_num_threads()}")  # fmt: skip
+    print(
+        f"load average {os.getloadavg()[0]:.2f}; {len(database)} database entries, "
+        f"{len(clouds)} queries, K = {args.k}, torch threads {torch.get_num_threads()}"
+    )
 
     def per_query(fn) -> float:
         return _median(lambda: [fn(c) for c in clouds], args.repeats) / len(clouds)
@@ -101,17 +103,28 @@ def main() -> None:
         cfg = RerankConfig(k=args.k, registration=reg)
         locator = Locator.__new__(Locator)  # the database side precomputed, as stored
         locator.recognizer, locator.cfg, locator.threshold = (
-            PlaceRecognizer(describer, database), cfg, 0.0)  # fmt: skip
+            PlaceRecognizer(describer, database),
+            cfg,
+            0.0,
+        )
         locator.entries, locator.source = compute_entry_clouds(database, reg, describer), "bench"
         rows.append(
             (f"query keypoints ({name})", per_query(lambda c, r=reg: prepare_clouds([c], r)))
         )
-        rows.append((f"whole query, K = {args.k} ({name})",
-                     per_query(lambda c, lo=locator: lo.locate([c], args.k))))  # fmt: skip
+        rows.append(
+            (
+                f"whole query, K = {args.k} ({name})",
+                per_query(lambda c, lo=locator: lo.locate([c], args.k)),
+            )
+        )
     paper = paper_describer()
     big = max(clouds, key=lambda c: len(c.xyz))
-    rows.append((f"descriptor alone, paper widths ({len(big.xyz)}-point cloud)",
-                 _median(lambda: paper.describe([big]), args.repeats)))  # fmt: skip
+    rows.append(
+        (
+            f"descriptor alone, paper widths ({len(big.xyz)}-point cloud)",
+            _median(lambda: paper.describe([big]), args.repeats),
+        )
+    )
     ref = rows[0][1]
     print("| What | s per query | ÷ descriptor alone |\n|---|---:|---:|")
     for name, s in rows:

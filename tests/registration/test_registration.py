@@ -152,8 +152,15 @@ def test_kabsch_batched_matches_single():
 
 def test_threshold_is_the_lowest_score_reaching_the_precision():
     def rec(score, good):
-        return {"top1": {"pose": [[1]], "score": score, "correct": good,
-                         "t_err_m": 0.01 if good else 5.0, "r_err_deg": 0.1}}  # fmt: skip
+        return {
+            "top1": {
+                "pose": [[1]],
+                "score": score,
+                "correct": good,
+                "t_err_m": 0.01 if good else 5.0,
+                "r_err_deg": 0.1,
+            }
+        }
 
     records = [rec(0.9, True), rec(0.8, True), rec(0.7, False), rec(0.6, True), rec(0.3, False)]
     t, precision, count = learn_threshold(records, 0.95, 0.5, 10.0)

@@ -58,11 +58,11 @@ def test_trusted_threshold_comes_from_val(reranked, tiny_build, tmp_path):
     assert trusted["source"] == "val" and trusted["queries"] > 0
     cfg = EvaluateConfig(rerank=RerankConfig(k=3, registration=SMALL))
     with pytest.raises(ConfigError, match="calibration_split"):  # val never calibrates itself
-        evaluate_reranked(tiny_build, "val", "histogram", tmp_path / "r.json", cfg,
-                          progress=False)  # fmt: skip
+        evaluate_reranked(tiny_build, "val", "histogram", tmp_path / "r.json", cfg, progress=False)
     given = replace(cfg, rerank=replace(cfg.rerank, trusted_score=7.0))
-    done = evaluate_reranked(tiny_build, "test", "histogram", tmp_path / "g.json", given,
-                             progress=False)  # fmt: skip
+    done = evaluate_reranked(
+        tiny_build, "test", "histogram", tmp_path / "g.json", given, progress=False
+    )
     assert done["rerank"]["trusted"]["source"] == "config"
     assert done["rerank"]["trusted"]["threshold"] == 7.0
 
@@ -91,8 +91,20 @@ def test_old_database_is_reranked_and_upgraded(old_database, caplog, capsys):
         assert len(located.matches) == min(5, len(rec.database))
         assert sorted(located.descriptor_rank) == list(range(1, len(located.matches) + 1))
         assert (located.pose.pose is None) == (located.pose.reason is not None)
-    assert main(["upgrade-database", "--database", str(folder), "--method", "histogram",
-                 "--set", "rerank.registration.voxel_m=0.08"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "upgrade-database",
+                "--database",
+                str(folder),
+                "--method",
+                "histogram",
+                "--set",
+                "rerank.registration.voxel_m=0.08",
+            ]
+        )
+        == 0
+    )
     assert (folder / REGISTRATION_FILE).is_file()
     assert "registration keypoints" in capsys.readouterr().out
     assert Locator(rec, folder, cfg).source == "stored"
@@ -102,10 +114,27 @@ def test_query_prints_and_writes_the_pose(old_database, tmp_path, capsys):
     manifest, kfs, folder = old_database
     out = tmp_path / "poses.json"
     cloud = manifest.cloud_path(kfs[0])
-    code = main(["query", "--database", str(folder), "--method", "histogram", "--cloud",
-                 str(cloud), "--rerank", "3", "--json", str(out), "-k", "4",
-                 "--set", "rerank.registration.voxel_m=0.08",
-                 "--set", "rerank.registration.min_points=10"])  # fmt: skip
+    code = main(
+        [
+            "query",
+            "--database",
+            str(folder),
+            "--method",
+            "histogram",
+            "--cloud",
+            str(cloud),
+            "--rerank",
+            "3",
+            "--json",
+            str(out),
+            "-k",
+            "4",
+            "--set",
+            "rerank.registration.voxel_m=0.08",
+            "--set",
+            "rerank.registration.min_points=10",
+        ]
+    )
     assert code == 0
     printed = capsys.readouterr().out
     assert "pose" in printed and "descriptor_rank" in printed

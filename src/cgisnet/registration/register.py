@@ -85,8 +85,7 @@ def register(
                 f"at {cfg.voxel_m:g} m (at least {cfg.min_points} needed)"
             )
     q_xyz, q_feat = _features(query, cfg.features, "query", cfg.match_points, cfg.colour_weight)
-    t_xyz, t_feat = _features(target, cfg.features, "database", cfg.match_points,
-                              cfg.colour_weight)  # fmt: skip
+    t_xyz, t_feat = _features(target, cfg.features, "database", cfg.match_points, cfg.colour_weight)
     pairs = mutual_matches(
         q_feat, t_feat, cfg.max_correspondences, cfg.features == "network", cfg.mutual
     )

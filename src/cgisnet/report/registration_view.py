@@ -90,6 +90,8 @@ def registration_section(results: dict, out_dir: Path, cloud_of) -> str:
         except (OSError, ValueError) as exc:
             log.warning("registration view of %s: %s", q["id"], exc)
             continue
-        parts.append(f"<figure><img src='{name}' alt=''><figcaption>{html.escape(caption)}"
-                     "</figcaption></figure>")  # fmt: skip
+        parts.append(
+            f"<figure><img src='{name}' alt=''><figcaption>{html.escape(caption)}"
+            "</figcaption></figure>"
+        )
     return "\n".join(parts) + "\n"

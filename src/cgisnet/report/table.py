@@ -134,8 +134,10 @@ def _rerank_row(results: dict, label: str, inputs: str) -> list[str]:
     reg = rr.get("config", {}).get("registration", {})
     how = f"top {rr.get('k')}, {reg.get('features', '?')} + {reg.get('estimator', '?')}"
     rec = [_pct(rr.get("recall_at_k", {}).get(str(k))) for k in (1, 2, 3)]
-    return [f"| {label} + re-ranking ({how}) | {inputs} | {dataset_label(results)} | "
-            f"{' | '.join(rec)} | — | — | — |"]  # fmt: skip
+    return [
+        f"| {label} + re-ranking ({how}) | {inputs} | {dataset_label(results)} | "
+        f"{' | '.join(rec)} | — | — | — |"
+    ]
 
 
 def how_obtained(results: dict) -> str:
