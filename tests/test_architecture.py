@@ -77,6 +77,8 @@ def test_the_registry_knows_every_method_and_each_method_is_complete():
         "cgisnet.methods.method",
         "cgisnet.methods.registry",
         "cgisnet.methods.evaluation",
+        "cgisnet.methods.rerank_evaluation",  # beside evaluation: the same, re-ranked
+        "cgisnet.methods.rerank_metrics",
         "cgisnet.methods.normalise",
         "cgisnet.methods.point",  # shared by the point baselines
     }

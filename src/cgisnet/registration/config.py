@@ -94,9 +94,10 @@ class RegistrationConfig:
         check_seed("seed", self.seed)
 
 
-DEFAULT_TRUSTED_SCORE = 0.5
-"""The trusted-pose threshold `cgisnet query` uses when none is given: chosen on the demo's val
-split by `cgisnet evaluate --set rerank.k=10` (docs/reranking.md), never on test."""
+DEFAULT_TRUSTED_SCORE = 21.0
+"""The trusted-pose threshold (inlier correspondences) `cgisnet query` uses when none is given:
+learnt on the demo's val split by `cgisnet evaluate --set rerank.k=10` (docs/reranking.md),
+never on test."""
 
 
 @dataclass(frozen=True)
