@@ -16,6 +16,7 @@ from scipy.spatial import cKDTree
 from cgisnet.geometry.grid import grid_subsample
 from cgisnet.registration.config import RegistrationConfig
 from cgisnet.registration.fpfh import estimate_normals, fpfh
+from cgisnet.registration.threads import one_blas_thread
 
 
 @dataclass(frozen=True)
@@ -106,7 +107,8 @@ def prepare_clouds(
 ) -> list[RegCloud]:
     """`prepare_cloud` of each stored `Cloud`, with a network's per-point features (one
     (points, features) pair per cloud) when given."""
-    out = [prepare_cloud(c.xyz, c.rgb, cfg, c.centroid_camera) for c in clouds]
+    with one_blas_thread():
+        out = [prepare_cloud(c.xyz, c.rgb, cfg, c.centroid_camera) for c in clouds]
     if point_features is not None:
         if len(point_features) != len(out):
             raise ValueError(f"{len(point_features)} feature sets for {len(out)} clouds")

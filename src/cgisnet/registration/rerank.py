@@ -12,6 +12,7 @@ from cgisnet.registration.cloud import RegCloud
 from cgisnet.registration.config import RegistrationConfig
 from cgisnet.registration.pose import query_camera_pose
 from cgisnet.registration.register import Registration, register
+from cgisnet.registration.threads import one_blas_thread
 
 
 def rerank_order(registrations: Sequence[Registration]) -> list[int]:
@@ -25,7 +26,8 @@ def rerank(
 ) -> tuple[list[int], list[Registration]]:
     """(the new order as positions into `candidates`, each candidate's registration in the
     input order)."""
-    regs = [register(query, c, cfg) for c in candidates]
+    with one_blas_thread():
+        regs = [register(query, c, cfg) for c in candidates]
     return rerank_order(regs), regs
 
 
