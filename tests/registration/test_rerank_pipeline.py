@@ -151,3 +151,17 @@ def test_network_features_need_cgisnet(old_database):
     cfg = RerankConfig(k=3, registration=replace(SMALL, features="network"))
     with pytest.raises(ConfigError, match="CGiS-Net"):
         Locator(rec, folder, cfg)
+
+
+def test_failure_browser_shows_the_registration(reranked, tmp_path):
+    from cgisnet.report.html import write_query_page
+    from cgisnet.report.table import table_one
+
+    results, _ = reranked
+    page = write_query_page(results, tmp_path / "page", thumbnail_limit=2)
+    text = page.read_text()
+    assert "Registration (re-ranking the top 3)" in text
+    shown = sorted(p.name for p in (tmp_path / "page").glob("registration_*.png"))
+    kinds = {"success" if q["top1"]["correct"] else "failure" for q in results["rerank"]["queries"]}
+    assert shown == sorted(f"registration_{k}.png" for k in kinds)
+    assert "+ re-ranking (top 3, fpfh + ransac)" in table_one([results])
