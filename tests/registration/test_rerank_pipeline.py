@@ -165,3 +165,35 @@ def test_failure_browser_shows_the_registration(reranked, tmp_path):
     kinds = {"success" if q["top1"]["correct"] else "failure" for q in results["rerank"]["queries"]}
     assert shown == sorted(f"registration_{k}.png" for k in kinds)
     assert "+ re-ranking (top 3, fpfh + ransac)" in table_one([results])
+
+
+def test_query_with_too_few_points_gets_no_pose(old_database, tmp_path, capsys):
+    from cgisnet.io.cloud import read_cloud_ply, write_cloud_ply
+
+    manifest, kfs, folder = old_database
+    cloud = read_cloud_ply(manifest.cloud_path(kfs[0]))
+    small = tmp_path / "small.ply"
+    write_cloud_ply(small, cloud.xyz[:20], cloud.rgb[:20], cloud.label[:20], cloud.centroid_camera)
+    out = tmp_path / "pose.json"
+    assert (
+        main(
+            [
+                "query",
+                "--database",
+                str(folder),
+                "--method",
+                "histogram",
+                "--cloud",
+                str(small),
+                "--rerank",
+                "3",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    assert "pose: none (too few points" in capsys.readouterr().out
+    (q,) = json.loads(out.read_text())["queries"]
+    assert q["pose"]["pose"] is None and q["pose"]["trusted"] is False
+    assert q["pose"]["reason"].startswith("too few points")
