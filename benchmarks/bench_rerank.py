@@ -10,7 +10,8 @@ per-point features from the same pass for the network verifier), preparing its k
 search, K registrations and the pose. The reference in the same run is the descriptor alone of
 the same cloud, so the figures to quote are the ratios; the descriptor at the paper's widths
 (an untrained paper-preset CGiS-Net on a 9,000-point cloud: timing does not depend on weights)
-is measured beside it. 2 torch threads; the load average is printed.
+is measured beside it. One torch thread (cgisnet's default; `--threads N`); the load average
+is printed.
 """
 
 from __future__ import annotations
@@ -61,8 +62,11 @@ def main() -> None:
     parser.add_argument("--queries", type=int, default=20)
     parser.add_argument("-k", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads (cgisnet's default 1)"
+    )
     args = parser.parse_args()
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
 
     from cgisnet.io.manifest import Manifest
     from cgisnet.methods.registry import load_describer

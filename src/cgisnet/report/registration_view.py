@@ -62,10 +62,14 @@ def registration_section(results: dict, out_dir: Path, cloud_of) -> str:
     rr = results.get("rerank")
     if not rr:
         return ""
-    picks = {}
-    for q in rr.get("queries", []):
+    picks: dict = {}
+    for q in rr.get("queries", []):  # the first of each kind, one with a pose if there is one
         kind = "success" if q["top1"]["correct"] else "failure"
-        picks.setdefault(kind, q)
+        if kind not in picks or (
+            picks[kind]["top1"].get("registration") is None
+            and q["top1"].get("registration") is not None
+        ):
+            picks[kind] = q
     parts = [f"<h2>Registration (re-ranking the top {rr.get('k')})</h2>"]
     for kind in ("failure", "success"):
         q = picks.get(kind)
