@@ -197,3 +197,34 @@ def test_query_with_too_few_points_gets_no_pose(old_database, tmp_path, capsys):
     (q,) = json.loads(out.read_text())["queries"]
     assert q["pose"]["pose"] is None and q["pose"]["trusted"] is False
     assert q["pose"]["reason"].startswith("too few points")
+
+
+def test_evaluate_command_with_rerank(tiny_build, tmp_path, capsys):
+    out = tmp_path / "r.json"
+    code = main(
+        [
+            "evaluate",
+            "--dataset",
+            str(tiny_build),
+            "--split",
+            "test",
+            "--method",
+            "histogram",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--set",
+            "rerank.k=2",
+            "--set",
+            "rerank.registration.voxel_m=0.08",
+            "--set",
+            "rerank.registration.min_points=10",
+        ]
+    )
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "re-ranking top 2: Recall@1" in printed and "from val" in printed
+    assert json.loads(out.read_text())["rerank"]["k"] == 2
+    bad = ["evaluate", "--dataset", str(tiny_build), "--out", str(out), "--method", "histogram"]
+    assert main([*bad, "--rerank", "-1"]) == 1
+    assert "--rerank -1: k must be in [0, 10000]" in capsys.readouterr().err
