@@ -1,6 +1,6 @@
 """`cgisnet bench`: the pipeline at a scale that can answer "does CGiS-Net learn?" on 2 CPU cores.
 
-    cgisnet bench --out bench                      # 20 scenes × 3 scans; writes docs/results.md
+    cgisnet bench --out bench                      # 40 rooms (24 / 6 / 10); writes docs/bench.md
     cgisnet bench --out bench --scans DIR          # any ScanNet-layout folder instead of the world
     cgisnet bench --out bench \\
         --set 'ablations=["bench_no_colour", "bench_no_geometry", "bench_fixed_density"]'
