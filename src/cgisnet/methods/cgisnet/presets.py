@@ -12,7 +12,7 @@
 | `demo_no_semantics` | the no-semantics variant at demo size (1 epoch × 32 tuples) | no |
 | `bench` | `cgisnet bench`: the demo's rules with the official input variation (4 cached draws), every anchor once per epoch, 4 epochs, LR × 0.9 | yes (stage-1 bench) |
 | `bench_no_semantics`, `bench_no_colour`, `bench_no_geometry`, `bench_fixed_density` | the variants at bench size | as their paper presets |
-| `study` | `cgisnet study` (the data-scaling study): `bench` with at most 1,500 tuples an epoch and 6 epochs, so every train-set size from 25 rooms on gets the same budget | yes (shared by every size) |
+| `study` | `cgisnet study` (the data-scaling study): `bench` without the input variation (one cached draw per keyframe: the cache of 100 train rooms is 5× smaller), at most 1,500 tuples an epoch and 6 epochs, so every train-set size from 25 rooms on gets the same budget | yes (shared by every size) |
 | `study_no_semantics`, `study_no_colour`, `study_no_geometry`, `study_fixed_density` | the variants at study size (w/o semantics: 3 epochs × 500 tuples, uncached) | as their paper presets |
 
 Every preset starts NetVLAD's clusters from k-means of the training points (`head_init`); the
@@ -183,6 +183,10 @@ _BENCH = replace(
 _STUDY = replace(
     _BENCH,
     name="CGiS-Net (study)",
+    # One draw per keyframe: 4 cached draws made the 100-room cache 42k clouds (~70 min on one
+    # core); the study's budget could not afford that at every size (docs/results.md says so).
+    train_variation=False,
+    cache=CacheConfig(),
     max_tuples_per_epoch=1500,  # the same budget at every train-set size from 25 rooms on
     loop=LoopConfig(epochs=6),
 )
