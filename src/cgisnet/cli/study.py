@@ -1,6 +1,7 @@
 """`cgisnet study`: the data-scaling study (docs/results.md) — the pipeline at growing train sets.
 
     cgisnet study --out study                         # the default sizes; writes docs/results.md
+    cgisnet study --out study --preset cpu            # the trimmed study docs/results.md reports
     cgisnet study --out study --set 'train_rooms=[12, 25]' --set results_md=null
 
 One world (`out/world`), the same val and test rooms at every size, each size the whole pipeline

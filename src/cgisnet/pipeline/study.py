@@ -241,5 +241,13 @@ def evaluate_transfer(cfg: StudyConfig, out: Path, targets: dict[str, Path]) -> 
     return found
 
 
-PRESETS: dict[str, StudyConfig] = {"default": StudyConfig()}
-"""`cgisnet study` starts from `default`."""
+CPU_STUDY = StudyConfig(
+    run=replace(STUDY_RUN, baselines=("pointnetvlad:demo",), no_semantics_preset=None),
+    ablations=(),
+)
+"""The study as two CPU cores afford it in about an hour: CGiS-Net, the histogram, random and
+PointNetVLAD at every size (its 4,096-point clouds keep every size's build the same), without the
+w/o-semantics run, the other ablations and the other trained baselines."""
+
+PRESETS: dict[str, StudyConfig] = {"default": StudyConfig(), "cpu": CPU_STUDY}
+"""`cgisnet study` starts from `default`; `--preset cpu` is the trimmed study of docs/results.md."""
