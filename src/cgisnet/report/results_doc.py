@@ -1,4 +1,4 @@
-"""The results document of a benchmark run (`cgisnet bench` -> docs/results.md).
+"""The results document of a benchmark run (`cgisnet bench` -> docs/bench.md).
 
 For every split evaluated: Recall@1/2/3/5/10 of every method and why its top-1 retrievals failed
 (`retrieval.results.top1_failures`); the stage-2 learning curves (loss, share of tuples with a
