@@ -96,6 +96,8 @@ class StudyConfig:
     """The study's document (tables, plots beside it in `images/`); None: none."""
     title: str = "study"
     """Name of the study in its log lines."""
+    command: str = "cgisnet study --out study"
+    """The command that makes this study, printed in its document."""
     only: tuple[int, ...] = ()
     """Run only these sizes of `train_rooms` (empty: all): two processes can share the study's
     two cores, one running the largest size (with its ablations and the transfer targets), the
@@ -244,6 +246,7 @@ def evaluate_transfer(cfg: StudyConfig, out: Path, targets: dict[str, Path]) -> 
 CPU_STUDY = StudyConfig(
     run=replace(STUDY_RUN, baselines=("pointnetvlad:demo",), no_semantics_preset=None),
     ablations=(),
+    command="cgisnet study --out study --preset cpu",
 )
 """The study as two CPU cores afford it in about an hour: CGiS-Net, the histogram, random and
 PointNetVLAD at every size (its 4,096-point clouds keep every size's build the same), without the

@@ -198,7 +198,7 @@ def write_study_doc(cfg: Any, out: Path, record: Mapping) -> Path:
         "",
         "Made by `cgisnet study` (the data-scaling study: one world, the same val and test rooms,",
         "the whole pipeline at each train-set size). Every figure below is measured; regenerate",
-        f"it with `cgisnet study --out {out.name}`. Machine: {m.get('cpu', '?')}, "
+        f"it with `{cfg.command}`. Machine: {m.get('cpu', '?')}, "
         f"{m.get('torch_threads', '?')} torch thread(s).",
         "",
         "## Recall@1 against train rooms",
@@ -238,7 +238,7 @@ def write_study_doc(cfg: Any, out: Path, record: Mapping) -> Path:
             "",
             f"The build of the largest size ({largest} train rooms):",
             "",
-            stats.read_text().strip(),
+            stats.read_text().strip().replace("# Calibration", "### Calibration", 1),
             "",
         ]
     atomic_write_text(doc, "\n".join(lines) + "\n")
