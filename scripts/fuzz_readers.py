@@ -366,11 +366,11 @@ def checkpoint_container_edit(data: bytes, rng: random.Random, target: Target) -
     configs = [k for k, v in state.items() if isinstance(v, dict) and k.endswith("config") and v]
     if configs and rng.random() < 0.5:
         key = rng.choice(configs)
-        name = rng.choice(sorted(state[key]))
+        name = rng.choice(sorted(state[key], key=repr))  # stacked edits leave mixed key types
         state[key] = {**state[key], name: value}
         where = f"{key}.{name}"
     else:
-        where = rng.choice([*sorted(state), "fuzz_extra"])
+        where = rng.choice([*sorted(state, key=repr), "fuzz_extra"])
         state[where] = value
     desc = f"{where} = a container ({type(value).__name__}, depth up to {depth})"
     limit = sys.getrecursionlimit()
