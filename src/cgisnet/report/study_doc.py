@@ -60,7 +60,8 @@ def scaling_table(results: Mapping[int, Mapping[str, Mapping[str, dict]]], recor
         wall = sum(r["wall_s"] for r in runs) / 3600
         cpu = sum(r["cpu_s"] for r in runs) / 3600
         train_kf = next(iter(by_split.get("train", {}).values()), None)
-        n_train = "–" if train_kf is None else str(sum(train_kf["counts"].values()))
+        counts = None if train_kf is None else train_kf["counts"]
+        n_train = "–" if counts is None else f"{counts['database'] + counts['queries']:,}"
         cells = []
         for m in methods:
             got = [by_split.get(s, {}).get(m) for s in SPLITS]
