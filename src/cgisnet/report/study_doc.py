@@ -89,6 +89,7 @@ def plot_scaling(results: Mapping, out_png: Path) -> Path:
                 ax.plot(xs, [100 * y for y in ys], marker="o", label=m)
         ax.set_xscale("log")
         ax.set_xticks(sorted(results))
+        ax.minorticks_off()  # the log axis's minor labels would crowd the sizes
         ax.set_xticklabels([str(n) for n in sorted(results)])
         ax.set_xlabel("train rooms")
         ax.set_title(f"{split} split (fixed rooms)")
@@ -184,6 +185,16 @@ def paper_table(results: Mapping) -> list[str]:
     return lines
 
 
+def _missing_sizes(cfg: Any, results: Mapping) -> list[str]:
+    missing = [n for n in cfg.train_rooms if n not in results]
+    if not missing:
+        return []
+    return [
+        "",
+        f"Not run yet (sizes of the config without a result): {', '.join(map(str, missing))}.",
+    ]
+
+
 def write_study_doc(cfg: Any, out: Path, record: Mapping) -> Path:
     """Write `cfg.results_md` (and its figures in `images/` beside it) from the study so far."""
     doc = Path(cfg.results_md)
@@ -193,7 +204,7 @@ def write_study_doc(cfg: Any, out: Path, record: Mapping) -> Path:
     figure = plot_scaling(results, doc.parent / "images" / "scaling_recall.png")
     largest = max(results)
     stats = out / f"rooms_{largest:03d}" / "scannetpr" / "stats.md"
-    m = machine_info()
+    m = next(iter(results[largest]["test"].values())).get("machine") or machine_info()  # the run's
     lines = [
         "# Results: does CGiS-Net learn the task when the world asks what ScanNetPR asks?",
         "",
@@ -201,6 +212,7 @@ def write_study_doc(cfg: Any, out: Path, record: Mapping) -> Path:
         "the whole pipeline at each train-set size). Every figure below is measured; regenerate",
         f"it with `{cfg.command}`. Machine: {m.get('cpu', '?')}, "
         f"{m.get('torch_threads', '?')} torch thread(s).",
+        *_missing_sizes(cfg, results),
         "",
         "## Recall@1 against train rooms",
         "",
