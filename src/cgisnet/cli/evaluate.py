@@ -57,26 +57,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("give --method or --descriptors")
     if args.rerank is not None:
         cfg = with_rerank_k(cfg, args.rerank)
-    if cfg.rerank.k > 0:
-        from cgisnet.methods.rerank_evaluation import evaluate_reranked
-        from cgisnet.methods.rerank_metrics import rerank_line
-
-        if args.method is None:
-            raise ConfigError("re-ranking describes the split again: give --method")
-        results = evaluate_reranked(
-            args.dataset,
-            args.split,
-            args.method,
-            args.out,
-            cfg,
-            args.device,
-            args.name,
-            progress=not args.no_progress,
-        )
-        print(results_line(results, args.out))
-        print(rerank_line(results))
-        return 0
-    if args.descriptors is not None:
+    if args.descriptors is not None and cfg.rerank.k == 0:
         results = evaluate_saved(
             args.dataset,
             args.split,
@@ -87,7 +68,14 @@ def run(args: argparse.Namespace) -> int:
             args.name,
         )
     else:
-        results = evaluate_method(
+        evaluate = evaluate_method
+        if cfg.rerank.k > 0:
+            from cgisnet.methods.rerank_evaluation import evaluate_reranked
+
+            if args.method is None:
+                raise ConfigError("re-ranking describes the split again: give --method")
+            evaluate = evaluate_reranked
+        results = evaluate(
             args.dataset,
             args.split,
             args.method,
@@ -98,4 +86,8 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
         )
     print(results_line(results, args.out))
+    if cfg.rerank.k > 0:
+        from cgisnet.methods.rerank_metrics import rerank_line
+
+        print(rerank_line(results))
     return 0
