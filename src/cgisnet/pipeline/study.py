@@ -248,7 +248,7 @@ CPU_STUDY = StudyConfig(
     ablations=(),
     command="cgisnet study --out study --preset cpu",
 )
-"""The study as two CPU cores afford it in about an hour: CGiS-Net, the histogram, random and
+"""The study as two CPU cores afford it (about 4 h of wall-clock, two processes): CGiS-Net, the histogram, random and
 PointNetVLAD at every size (its 4,096-point clouds keep every size's build the same), without the
 w/o-semantics run, the other ablations and the other trained baselines."""
 
